@@ -1,0 +1,54 @@
+//! The paper's Section V scenario built with the Rust API: a 2-D double integrator avoids an
+//! obstacle during [0, 6] s while reaching one target in [0.2, 3] s and another in [3.2, 6] s.
+//!
+//! Run with `cargo run --release -p bcbf --example paper`.
+
+use bcbf::dynamics::{DoubleIntegrator, Plant};
+use bcbf::filter::SafetyFilter;
+use bcbf::monitor;
+use bcbf::settings::{InputBounds, Settings};
+use bcbf::sim::{simulate, Sinusoid};
+use bcbf::spec::{Predicate, Task};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let plant = DoubleIntegrator::planar();
+    let p = ["px", "py"];
+    let task = Task::builder(plant.state_names())
+        .always(0.0, 6.0, Predicate::ball_outside(&p, &[5.0, 2.0], 1.5))
+        .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
+        .eventually(3.2, 6.0, Predicate::ball_inside(&p, &[6.0, 5.0], 1.0))
+        .build()?;
+    let limit: f64 = std::env::args()
+        .nth(1)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(5.0);
+    let bounds = InputBounds::symmetric(2, limit);
+    let mut filter = SafetyFilter::new(&plant, task.clone(), Settings::defaults(2), bounds)?;
+    let run = simulate(&plant, &mut filter, &Sinusoid::paper(), &[0.0; 4], 6.0)?;
+    let verdict = monitor::evaluate(&task, &run.sample_times, &run.samples)?;
+    println!("task: {task}");
+    println!(
+        "satisfied: {}  robustness: {:.4}",
+        verdict.satisfied, verdict.robustness
+    );
+    for part in &verdict.parts {
+        println!(
+            "  part {}: robustness {:.4} reach {:?} min_h {:?}",
+            part.part + 1,
+            part.robustness,
+            part.reach_time,
+            part.min_h
+        );
+    }
+    println!("fallbacks: {:?}", run.fallbacks);
+    for s in run.steps.iter().step_by(20) {
+        println!(
+            "t={:.2} x=[{:.2},{:.2},{:.2},{:.2}] u=[{:.2},{:.2}] ref=[{:.2},{:.2}] act={:?} th={:?} b={:?} brake={} qp={:?} rows={}",
+            s.t, s.x[0], s.x[1], s.x[2], s.x[3], s.u[0], s.u[1], s.u_ref[0], s.u_ref[1], s.active,
+            s.terminal_h.iter().map(|(_, h)| format!("{h:.3}")).collect::<Vec<_>>(),
+            s.backups.iter().map(|(_, b)| b.name()).collect::<Vec<_>>(), s.brake, s.qp, s.rows
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,59 @@
+//! The braking safety backup, DESIGN §5: the plant's braking policy `π_brake(x)` rolled out over a
+//! fixed horizon, with closed-loop sensitivities. It protects the Always set in intervals where no
+//! Eventually backup exists (e.g. after one target is reached and before the next backup starts).
+
+use super::BackupPlan;
+use crate::dynamics::Plant;
+use crate::sensitivity::{rollout_closed_loop, RolloutWork};
+use crate::settings::InputBounds;
+
+/// The braking backup with its buffers.
+#[derive(Debug)]
+pub struct BrakeBackup {
+    horizon: f64,
+    plan: BackupPlan,
+    work: RolloutWork,
+}
+
+impl BrakeBackup {
+    /// A braking backup over `horizon` seconds in `stages` stages.
+    pub fn new(horizon: f64, stages: usize, n: usize, m: usize) -> Self {
+        BrakeBackup {
+            horizon,
+            plan: BackupPlan::new(n, m, stages),
+            work: RolloutWork::new(n, m),
+        }
+    }
+
+    /// Rolls the braking policy out from `x` at time `t`.
+    pub fn compute<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        x: &[f64],
+        t: f64,
+        bounds: &InputBounds,
+    ) -> &BackupPlan {
+        let stages = self.plan.stages();
+        let dt = self.horizon / stages as f64;
+        self.plan.start_time = t;
+        self.plan.stage_dt = dt;
+        let plan = &mut self.plan;
+        rollout_closed_loop(
+            plant,
+            x,
+            stages,
+            dt,
+            |xk, u, jac| plant.braking_policy(xk, &bounds.lower, &bounds.upper, u, jac),
+            &mut plan.states,
+            &mut plan.inputs,
+            &mut plan.sensitivities,
+            &mut self.work,
+        );
+        &self.plan
+    }
+
+    /// The last rolled-out plan.
+    pub fn plan(&self) -> &BackupPlan {
+        &self.plan
+    }
+}

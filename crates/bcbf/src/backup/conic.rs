@@ -1,0 +1,307 @@
+//! A small builder of conic programs in Clarabel's form `min ½zᵀPz + qᵀz  s.t.  Az + s = b, s ∈ K`,
+//! from affine expressions, and the convex models of predicates used by the MPC backup.
+//!
+//! Every predicate `h_μ` is concave (ball inside, box inside), convex (ball outside, box outside) or
+//! affine (half-plane) in its components. A constraint `Σ cₜ h_μₜ(xₜ) + (affine) ≥ 0` keeps its one
+//! concave term exactly (a rotated second-order cone for a ball, linear rows for a box) and replaces
+//! every convex term by its linearization at the previous plan, which is a lower bound of it. The
+//! convex program's feasible set then lies inside the true one (the convex–concave procedure), so
+//! every iterate of the sequential scheme satisfies the true constraints.
+
+use crate::spec::{Predicate, Shape};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+
+/// An affine expression `Σ cᵢ zᵢ + constant` over the program's variables.
+#[derive(Debug, Clone, Default)]
+pub struct Affine {
+    /// `(variable, coefficient)` pairs; repeated variables add up.
+    pub terms: Vec<(usize, f64)>,
+    /// The constant.
+    pub constant: f64,
+}
+
+impl Affine {
+    /// A constant.
+    pub fn constant(c: f64) -> Self {
+        Affine {
+            terms: Vec::new(),
+            constant: c,
+        }
+    }
+
+    /// Adds `c · e`.
+    pub fn add_scaled(&mut self, e: &Affine, c: f64) {
+        self.terms.extend(e.terms.iter().map(|&(i, v)| (i, c * v)));
+        self.constant += c * e.constant;
+    }
+
+    /// `c · e`.
+    pub fn scaled(e: &Affine, c: f64) -> Self {
+        let mut out = Affine::default();
+        out.add_scaled(e, c);
+        out
+    }
+}
+
+/// The state at one node of a horizon: either fixed numbers (the measured `x₀`) or variables.
+#[derive(Debug, Clone, Copy)]
+pub enum NodeState<'a> {
+    /// A known state.
+    Fixed(&'a [f64]),
+    /// Variables `z[offset + i]` for component `i`.
+    Variables(usize),
+}
+
+impl NodeState<'_> {
+    /// Component `i` as an affine expression.
+    pub fn component(&self, i: usize) -> Affine {
+        match self {
+            NodeState::Fixed(x) => Affine::constant(x[i]),
+            NodeState::Variables(off) => Affine {
+                terms: vec![(off + i, 1.0)],
+                constant: 0.0,
+            },
+        }
+    }
+}
+
+/// One term `coef · h_μ(x)` of a constraint, with the linearization point `x̄` of the node.
+#[derive(Debug, Clone, Copy)]
+pub struct PredicateTerm<'a> {
+    /// The predicate.
+    pub predicate: &'a Predicate,
+    /// Its coefficient.
+    pub coef: f64,
+    /// The node's state.
+    pub node: NodeState<'a>,
+    /// The linearization point of the node.
+    pub linearize_at: &'a [f64],
+}
+
+impl PredicateTerm<'_> {
+    /// Whether `coef · h_μ` is concave and not affine, so that it is kept exactly.
+    fn is_strictly_concave(&self) -> bool {
+        let sigma = self.coef * self.predicate.side().sign();
+        !matches!(self.predicate.shape(), Shape::HalfPlane { .. })
+            && sigma > 0.0
+            && matches!(self.node, NodeState::Variables(_))
+    }
+
+    /// `coef · h_μ` exactly if it is affine or the node is fixed, else its linearization at `x̄`.
+    fn affine_model(&self, grad: &mut [f64]) -> Affine {
+        let mut out = Affine::default();
+        match self.node {
+            NodeState::Fixed(x) => out.constant = self.coef * self.predicate.value(x),
+            NodeState::Variables(_) => {
+                let xb = self.linearize_at;
+                let h = self.predicate.value_grad(xb, grad);
+                out.constant = self.coef * h;
+                for &i in self.predicate.indices() {
+                    out.add_scaled(&self.node.component(i), self.coef * grad[i]);
+                    out.constant -= self.coef * grad[i] * xb[i];
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Rows of a conic program, grouped by cone, and the quadratic objective.
+#[derive(Debug, Default)]
+pub struct ConicProgram {
+    n: usize,
+    eq: Vec<Affine>,
+    ineq: Vec<Affine>,
+    socs: Vec<Vec<Affine>>,
+    q: Vec<f64>,
+    p_diag: Vec<f64>,
+    grad: Vec<f64>,
+}
+
+/// The outcome of a conic solve.
+#[derive(Debug, Clone)]
+pub struct ConicSolution {
+    /// Clarabel's status.
+    pub status: SolverStatus,
+    /// The primal solution (meaningful when solved).
+    pub z: Vec<f64>,
+    /// Interior-point iterations.
+    pub iterations: u32,
+}
+
+impl ConicSolution {
+    /// Solved, or solved to reduced accuracy.
+    pub fn is_solved(&self) -> bool {
+        matches!(
+            self.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        )
+    }
+}
+
+impl ConicProgram {
+    /// Clears the program for `n` variables with state length `state_dim`, keeping allocations.
+    pub fn reset(&mut self, n: usize, state_dim: usize) {
+        self.n = n;
+        self.eq.clear();
+        self.ineq.clear();
+        self.socs.clear();
+        self.q.clear();
+        self.q.resize(n, 0.0);
+        self.p_diag.clear();
+        self.p_diag.resize(n, 0.0);
+        self.grad.resize(state_dim, 0.0);
+    }
+
+    /// Adds `c zᵢ` to the linear objective.
+    pub fn add_linear_cost(&mut self, i: usize, c: f64) {
+        self.q[i] += c;
+    }
+
+    /// Adds `½ w zᵢ²` to the objective.
+    pub fn add_quadratic_cost(&mut self, i: usize, w: f64) {
+        self.p_diag[i] += w;
+    }
+
+    /// `e = 0`.
+    pub fn equal_zero(&mut self, e: Affine) {
+        self.eq.push(e);
+    }
+
+    /// `e ≥ 0`.
+    pub fn non_negative(&mut self, e: Affine) {
+        self.ineq.push(e);
+    }
+
+    /// Whether any term of a constraint would be linearized (a convex term at a variable node).
+    pub fn has_linearized_term(terms: &[PredicateTerm<'_>]) -> bool {
+        terms.iter().any(|t| {
+            let sigma = t.coef * t.predicate.side().sign();
+            matches!(t.node, NodeState::Variables(_))
+                && sigma < 0.0
+                && !matches!(t.predicate.shape(), Shape::HalfPlane { .. })
+        })
+    }
+
+    /// `Σ terms + rest ≥ 0`, modelled as the module docs describe.
+    pub fn predicate_constraint(&mut self, terms: &[PredicateTerm<'_>], rest: Affine) {
+        let exact = terms.iter().position(|t| t.is_strictly_concave());
+        let mut other = rest;
+        for (k, t) in terms.iter().enumerate() {
+            if Some(k) != exact {
+                let model = t.affine_model(&mut self.grad);
+                other.add_scaled(&model, 1.0);
+            }
+        }
+        match exact {
+            None => self.non_negative(other),
+            Some(k) => self.concave_constraint(&terms[k], other),
+        }
+    }
+
+    /// `coef · h_μ(x) + other ≥ 0` for a concave `coef · h_μ`, with `σ = coef · sign > 0`.
+    fn concave_constraint(&mut self, term: &PredicateTerm<'_>, other: Affine) {
+        let sigma = term.coef * term.predicate.side().sign();
+        let idx = term.predicate.indices();
+        match term.predicate.shape() {
+            Shape::Ball { center, radius } => {
+                // σ (r² − ‖q − c‖²) + other ≥ 0  ⇔  ‖q − c‖² ≤ w := r² + other/σ,
+                // the rotated cone (w + 1, 2(q − c), w − 1) ∈ SOC.
+                let mut w = Affine::scaled(&other, 1.0 / sigma);
+                w.constant += radius * radius;
+                let mut top = w.clone();
+                top.constant += 1.0;
+                let mut cone = vec![top];
+                for (k, &i) in idx.iter().enumerate() {
+                    let mut d = Affine::scaled(&term.node.component(i), 2.0);
+                    d.constant -= 2.0 * center[k];
+                    cone.push(d);
+                }
+                let mut bottom = w;
+                bottom.constant -= 1.0;
+                cone.push(bottom);
+                self.socs.push(cone);
+            }
+            Shape::Box { lower, upper } => {
+                // σ minₚ pieceₚ + other ≥ 0  ⇔  σ pieceₚ + other ≥ 0 for every piece.
+                for (k, &i) in idx.iter().enumerate() {
+                    let q = term.node.component(i);
+                    let mut lo = other.clone();
+                    lo.add_scaled(&q, sigma);
+                    lo.constant -= sigma * lower[k];
+                    self.non_negative(lo);
+                    let mut hi = other.clone();
+                    hi.add_scaled(&q, -sigma);
+                    hi.constant += sigma * upper[k];
+                    self.non_negative(hi);
+                }
+            }
+            Shape::HalfPlane { .. } => unreachable!("half-planes are affine"),
+        }
+    }
+
+    /// Number of constraint rows.
+    pub fn rows(&self) -> usize {
+        self.eq.len() + self.ineq.len() + self.socs.iter().map(Vec::len).sum::<usize>()
+    }
+
+    /// Solves with Clarabel. Never panics on infeasibility: the status says what happened.
+    pub fn solve(&self, settings: DefaultSettings<f64>) -> ConicSolution {
+        let m = self.rows();
+        let (mut ii, mut jj, mut vv, mut b) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::with_capacity(m));
+        let mut cones = Vec::new();
+        let mut row = 0;
+        let mut push_row = |e: &Affine, b: &mut Vec<f64>| {
+            for &(j, v) in &e.terms {
+                ii.push(row);
+                jj.push(j);
+                vv.push(-v); // s = b − A z = constant + terms · z
+            }
+            b.push(e.constant);
+            row += 1;
+        };
+        self.eq.iter().for_each(|e| push_row(e, &mut b));
+        if !self.eq.is_empty() {
+            cones.push(SupportedConeT::ZeroConeT(self.eq.len()));
+        }
+        self.ineq.iter().for_each(|e| push_row(e, &mut b));
+        if !self.ineq.is_empty() {
+            cones.push(SupportedConeT::NonnegativeConeT(self.ineq.len()));
+        }
+        for cone in &self.socs {
+            cone.iter().for_each(|e| push_row(e, &mut b));
+            cones.push(SupportedConeT::SecondOrderConeT(cone.len()));
+        }
+        let a = CscMatrix::new_from_triplets(m, self.n, ii, jj, vv);
+        let diag: Vec<usize> = (0..self.n).collect();
+        let p =
+            CscMatrix::new_from_triplets(self.n, self.n, diag.clone(), diag, self.p_diag.clone());
+        match DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings) {
+            Ok(mut solver) => {
+                solver.solve();
+                let s = &solver.solution;
+                ConicSolution {
+                    status: s.status,
+                    z: s.x.clone(),
+                    iterations: s.iterations,
+                }
+            }
+            Err(_) => ConicSolution {
+                status: SolverStatus::NumericalError,
+                z: vec![0.0; self.n],
+                iterations: 0,
+            },
+        }
+    }
+}
+
+/// Quiet Clarabel settings with tight tolerances.
+pub fn quiet_settings() -> DefaultSettings<f64> {
+    DefaultSettings {
+        verbose: false,
+        max_iter: 100,
+        ..DefaultSettings::default()
+    }
+}

@@ -1,0 +1,182 @@
+//! Backup controllers: one MPC backup per Eventually part (17)–(19), DESIGN §3, and the braking
+//! safety backup for intervals without an Eventually backup, DESIGN §5.
+//!
+//! A backup produces a [`BackupPlan`]: the trajectory `x_0..x_K` from the current state, the inputs
+//! that generate it, and the sensitivities `S_k = ∂x_k/∂x_0` the filter needs.
+
+mod brake;
+pub mod conic;
+mod mpc;
+
+pub use brake::BrakeBackup;
+pub use mpc::{MpcBackup, MpcStatus};
+
+use crate::dynamics::Plant;
+use crate::sensitivity::{rollout_open_loop, RolloutWork};
+use nalgebra::DMatrix;
+
+/// A backup trajectory with its inputs and sensitivities.
+#[derive(Debug, Clone)]
+pub struct BackupPlan {
+    /// Time the plan starts (the control instant it was made at).
+    pub start_time: f64,
+    /// Stage length `Δ`.
+    pub stage_dt: f64,
+    /// States `x_0..x_K`, row-major, `(K + 1) · n`.
+    pub states: Vec<f64>,
+    /// Inputs `π_0..π_{K−1}`, row-major, `K · m`.
+    pub inputs: Vec<f64>,
+    /// `S_0..S_K`.
+    pub sensitivities: Vec<DMatrix<f64>>,
+    n: usize,
+    m: usize,
+}
+
+impl BackupPlan {
+    /// An empty plan of `stages` stages for an `n`-state, `m`-input plant.
+    pub fn new(n: usize, m: usize, stages: usize) -> Self {
+        BackupPlan {
+            start_time: 0.0,
+            stage_dt: 0.0,
+            states: vec![0.0; (stages + 1) * n],
+            inputs: vec![0.0; stages * m],
+            sensitivities: vec![DMatrix::zeros(n, n); stages + 1],
+            n,
+            m,
+        }
+    }
+
+    /// Number of stages `K`.
+    pub fn stages(&self) -> usize {
+        self.inputs.len() / self.m
+    }
+
+    /// State `x_k`.
+    pub fn state(&self, k: usize) -> &[f64] {
+        &self.states[k * self.n..(k + 1) * self.n]
+    }
+
+    /// Input `π_k`.
+    pub fn input(&self, k: usize) -> &[f64] {
+        &self.inputs[k * self.m..(k + 1) * self.m]
+    }
+
+    /// The terminal state `x_K`.
+    pub fn terminal(&self) -> &[f64] {
+        self.state(self.stages())
+    }
+
+    /// The input applied at the end of the horizon, used for `f_cl(x_K)` in (21a): the last stage's.
+    pub fn terminal_input(&self) -> &[f64] {
+        self.input(self.stages() - 1)
+    }
+
+    /// Time of node `k`.
+    pub fn node_time(&self, k: usize) -> f64 {
+        self.start_time + k as f64 * self.stage_dt
+    }
+
+    /// The piecewise-constant input at time `τ` after the plan's start (clamped to the plan).
+    pub fn input_at(&self, tau: f64) -> &[f64] {
+        let k = if self.stage_dt > 0.0 {
+            (tau / self.stage_dt + 1e-9).floor()
+        } else {
+            0.0
+        };
+        let k = (k.max(0.0) as usize).min(self.stages() - 1);
+        self.input(k)
+    }
+
+    /// Re-rolls the plan's inputs from `x0` with stage length `dt`, refreshing states and sensitivities.
+    pub fn rollout<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        x0: &[f64],
+        dt: f64,
+        work: &mut RolloutWork,
+    ) {
+        self.stage_dt = dt;
+        rollout_open_loop(
+            plant,
+            x0,
+            &self.inputs,
+            dt,
+            &mut self.states,
+            &mut self.sensitivities,
+            work,
+        );
+    }
+
+    /// Writes into `self` the previous plan shifted to start at `t` with stage length `dt`: the
+    /// input at each new node is the previous plan's input at that time (DESIGN §5 fallback and the
+    /// SCP warm start), then the plan is rolled out from `x0`.
+    pub fn shift_from<P: Plant + ?Sized>(
+        &mut self,
+        prev: &BackupPlan,
+        plant: &P,
+        x0: &[f64],
+        t: f64,
+        dt: f64,
+        work: &mut RolloutWork,
+    ) {
+        let m = self.m;
+        for k in 0..self.stages() {
+            let tau = t + k as f64 * dt - prev.start_time;
+            let u = prev.input_at(tau);
+            self.inputs[k * m..(k + 1) * m].copy_from_slice(u);
+        }
+        self.start_time = t;
+        self.rollout(plant, x0, dt, work);
+    }
+}
+
+/// When an Eventually part's backup runs: `[t₀, b]` with `t₀ = max(a − lead, 0)`, horizon
+/// `H(t) = min(T, b − t)` and contraction (`ε = 1`) for `t > b − T`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Schedule {
+    /// Window start `a`.
+    pub a: f64,
+    /// Deadline `b`.
+    pub b: f64,
+    /// Backup start `t₀`.
+    pub t0: f64,
+    /// Maximum horizon `T`.
+    pub horizon: f64,
+}
+
+impl Schedule {
+    /// The schedule of `F[a,b]` with the given lead and `T`.
+    pub fn new(a: f64, b: f64, lead: f64, horizon: f64) -> Self {
+        Schedule {
+            a,
+            b,
+            t0: (a - lead).max(0.0),
+            horizon,
+        }
+    }
+
+    /// The contractive horizon `H(t) = min(T, b − t)`, never negative; exactly 0 at `t = b`.
+    pub fn backup_horizon(&self, t: f64) -> f64 {
+        self.horizon.min(self.b - t).max(0.0)
+    }
+
+    /// `ε(t)`: whether the horizon is contracting (`t > b − T`).
+    pub fn epsilon_contracting(&self, t: f64) -> bool {
+        t > self.b - self.horizon
+    }
+
+    /// Whether the backup runs at `t` (`t₀ ≤ t ≤ b`).
+    pub fn is_running(&self, t: f64) -> bool {
+        self.t0 <= t + crate::barrier::WINDOW_EPS && t <= self.b
+    }
+
+    /// The time the horizon starts to contract, `b − T`.
+    pub fn contraction_start(&self) -> f64 {
+        self.b - self.horizon
+    }
+
+    /// The consistency condition of DESIGN §3: `a − t₀ ≤ T ≤ b − t₀`.
+    pub fn is_consistent(&self) -> bool {
+        self.a - self.t0 <= self.horizon + 1e-12 && self.horizon <= self.b - self.t0 + 1e-12
+    }
+}

@@ -1,0 +1,52 @@
+//! Fallbacks and the events that trigger them, DESIGN §5. Nothing here panics or errors: an
+//! infeasible problem takes its documented fallback and is counted.
+//!
+//! | event | what happens |
+//! |---|---|
+//! | `qp_infeasible` | the filter QP is infeasible or its solver fails: apply the first input `π_0` of the most urgent backup (the active Eventually part with the earliest deadline, else the braking backup), clamped to `U` |
+//! | `backup_infeasible` | an MPC backup's convex subproblem is infeasible: keep its previous plan shifted by one step |
+//! | `backup_start_infeasible` | an MPC backup is infeasible and has no previous plan (typically at its first step): the part gets no rows this step; the braking backup protects the Always set if no other Eventually backup has a plan |
+//! | `scp_not_converged` | the sequential convex scheme hit its iteration limit: its last iterate is used, which satisfies the true constraints (see `backup::conic`) |
+//! | `uncontrollable_row` | a filter row has no input authority at this instant (e.g. (21b) at `k = 0` for a position constraint on a double integrator) and is violated: the row is dropped, since no input can satisfy it |
+
+/// Counts of every fallback event over a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FallbackCounts {
+    /// Filter QP infeasible (or solver failure); `π_0` of a backup applied.
+    pub qp_infeasible: usize,
+    /// Backup infeasible; previous plan shifted.
+    pub backup_infeasible: usize,
+    /// Backup infeasible with no previous plan.
+    pub backup_start_infeasible: usize,
+    /// SCP iteration limit reached.
+    pub scp_not_converged: usize,
+    /// Violated row without input authority dropped.
+    pub uncontrollable_row: usize,
+}
+
+impl FallbackCounts {
+    /// `(name, count)` pairs in a fixed order.
+    pub fn entries(&self) -> [(&'static str, usize); 5] {
+        [
+            ("qp_infeasible", self.qp_infeasible),
+            ("backup_infeasible", self.backup_infeasible),
+            ("backup_start_infeasible", self.backup_start_infeasible),
+            ("scp_not_converged", self.scp_not_converged),
+            ("uncontrollable_row", self.uncontrollable_row),
+        ]
+    }
+
+    /// Total of all events.
+    pub fn total(&self) -> usize {
+        self.entries().iter().map(|e| e.1).sum()
+    }
+
+    /// Adds another set of counts.
+    pub fn add(&mut self, other: &FallbackCounts) {
+        self.qp_infeasible += other.qp_infeasible;
+        self.backup_infeasible += other.backup_infeasible;
+        self.backup_start_infeasible += other.backup_start_infeasible;
+        self.scp_not_converged += other.scp_not_converged;
+        self.uncontrollable_row += other.uncontrollable_row;
+    }
+}

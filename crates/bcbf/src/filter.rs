@@ -1,0 +1,562 @@
+//! The safety filter (21), DESIGN §5: at every control instant, solve each active backup, turn the
+//! backup trajectories into linear constraints on `u`, and solve
+//!
+//! ```text
+//! minimize   (u − u_ref)ᵀ Q (u − u_ref)
+//! s.t.       ∇h_ψi(x_K)ᵀ (S_K ẋ − ε_i f_cl(x_K)) ≥ −γ_F h_ψi(x_K)         (21a), each active Eventually part
+//!            ∇h_G(x_k)ᵀ S_k ẋ + ∂h_G/∂t ≥ −γ_G h_G(x_k, t + kΔ)          (21b), each backup, each node k
+//!            u ∈ U,   ẋ = f(x) + g(x) u
+//! ```
+//!
+//! `h_G` has no explicit time dependence between window switches, so `∂h_G/∂t = 0`. The QP is solved
+//! with Clarabel; its fallback on infeasibility is in [`crate::fallback`].
+
+use crate::backup::{BackupPlan, BrakeBackup, MpcBackup, MpcStatus, Schedule};
+use crate::barrier::AlwaysSet;
+use crate::dynamics::Plant;
+use crate::fallback::FallbackCounts;
+use crate::settings::{AlwaysRows, InputBounds, Settings, SettingsError};
+use crate::spec::{Task, Temporal};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::DMatrix;
+use std::time::{Duration, Instant};
+
+/// Rows whose input coefficients have a norm below this have no input authority.
+const AUTHORITY_EPS: f64 = 1e-10;
+
+/// Where a filter row comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RowKind {
+    /// (21a) of the Eventually part with this task index.
+    Eventually(usize),
+    /// (21b) at node `k` of the backup of this task part (`None` for the braking backup).
+    Always {
+        /// The backup's part, `None` for the braking backup.
+        part: Option<usize>,
+        /// Node index.
+        node: usize,
+    },
+}
+
+/// Outcome of the filter QP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QpStatus {
+    /// Solved.
+    Solved,
+    /// Infeasible: the fallback input was applied.
+    Infeasible,
+    /// The solver failed for another reason: the fallback input was applied.
+    SolverFailure,
+}
+
+impl QpStatus {
+    /// A short name for files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            QpStatus::Solved => "solved",
+            QpStatus::Infeasible => "infeasible",
+            QpStatus::SolverFailure => "solver_failure",
+        }
+    }
+}
+
+/// The filter QP: `min (u − u_ref)ᵀ Q (u − u_ref)` s.t. `aᵣ · u ≥ bᵣ` and `u ∈ U`.
+#[derive(Debug, Clone)]
+pub struct FilterQp {
+    q: DMatrix<f64>,
+    m: usize,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    kinds: Vec<RowKind>,
+}
+
+impl FilterQp {
+    /// A QP for `m` inputs with weight `Q`.
+    pub fn new(q: DMatrix<f64>) -> Self {
+        let m = q.nrows();
+        FilterQp {
+            q,
+            m,
+            a: Vec::new(),
+            b: Vec::new(),
+            kinds: Vec::new(),
+        }
+    }
+
+    /// Removes all rows.
+    pub fn clear(&mut self) {
+        self.a.clear();
+        self.b.clear();
+        self.kinds.clear();
+    }
+
+    /// Adds the row `a · u ≥ b`.
+    pub fn add_row(&mut self, a: &[f64], b: f64, kind: RowKind) {
+        debug_assert_eq!(a.len(), self.m);
+        self.a.extend_from_slice(a);
+        self.b.push(b);
+        self.kinds.push(kind);
+    }
+
+    /// Number of rows (without the bounds).
+    pub fn rows(&self) -> usize {
+        self.b.len()
+    }
+
+    /// Row `r` as `(a, b, kind)`.
+    pub fn row(&self, r: usize) -> (&[f64], f64, RowKind) {
+        (
+            &self.a[r * self.m..(r + 1) * self.m],
+            self.b[r],
+            self.kinds[r],
+        )
+    }
+
+    /// Solves the QP with Clarabel, writing the minimizer into `u` when solved.
+    pub fn solve(&self, u_ref: &[f64], bounds: &InputBounds, u: &mut [f64]) -> QpStatus {
+        let m = self.m;
+        let rows = self.rows();
+        // P = 2Q (upper triangle), q = −2Q u_ref.
+        let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
+        let mut lin = vec![0.0; m];
+        for i in 0..m {
+            for j in 0..m {
+                if i <= j && self.q[(i, j)] != 0.0 {
+                    pi.push(i);
+                    pj.push(j);
+                    pv.push(2.0 * self.q[(i, j)]);
+                }
+                lin[i] -= 2.0 * self.q[(i, j)] * u_ref[j];
+            }
+        }
+        let p = CscMatrix::new_from_triplets(m, m, pi, pj, pv);
+        // Rows: −a·u ≤ −b, then u ≤ upper, −u ≤ −lower.
+        let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
+        let mut rhs = Vec::with_capacity(rows + 2 * m);
+        for r in 0..rows {
+            for j in 0..m {
+                let v = self.a[r * m + j];
+                if v != 0.0 {
+                    ai.push(r);
+                    aj.push(j);
+                    av.push(-v);
+                }
+            }
+            rhs.push(-self.b[r]);
+        }
+        for j in 0..m {
+            ai.extend([rows + j, rows + m + j]);
+            aj.extend([j, j]);
+            av.extend([1.0, -1.0]);
+        }
+        rhs.extend_from_slice(&bounds.upper);
+        rhs.extend(bounds.lower.iter().map(|l| -l));
+        let a = CscMatrix::new_from_triplets(rows + 2 * m, m, ai, aj, av);
+        let cones = [SupportedConeT::NonnegativeConeT(rows + 2 * m)];
+        let settings = DefaultSettings {
+            verbose: false,
+            ..DefaultSettings::default()
+        };
+        let Ok(mut solver) = DefaultSolver::new(&p, &lin, &a, &rhs, &cones, settings) else {
+            return QpStatus::SolverFailure;
+        };
+        solver.solve();
+        let sol = &solver.solution;
+        match sol.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+                if sol.x.iter().all(|v| v.is_finite()) =>
+            {
+                u.copy_from_slice(&sol.x);
+                QpStatus::Solved
+            }
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                QpStatus::Infeasible
+            }
+            _ => QpStatus::SolverFailure,
+        }
+    }
+}
+
+/// What one control step did.
+#[derive(Debug, Clone)]
+pub struct StepReport {
+    /// MPC status of every Eventually backup that ran, by task part index.
+    pub backups: Vec<(usize, MpcStatus)>,
+    /// Whether the braking safety backup was used.
+    pub brake: bool,
+    /// The filter QP's status.
+    pub qp: QpStatus,
+    /// Filter rows (without bounds).
+    pub rows: usize,
+    /// Fallback events of this step.
+    pub events: FallbackCounts,
+    /// Terminal `h_ψ(x_K)` of each Eventually backup that has a plan, by task part index.
+    pub terminal_h: Vec<(usize, f64)>,
+    /// Wall time of the backups and sensitivities.
+    pub backup_time: Duration,
+    /// Wall time of building and solving the filter QP.
+    pub filter_time: Duration,
+}
+
+/// Errors in setting up a filter.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FilterError {
+    /// Bad settings or bounds.
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    /// The task was built for other state names than the plant's.
+    #[error("the task is over states [{task}] but the plant `{plant}` has states [{states}]")]
+    StateMismatch {
+        /// The task's state names.
+        task: String,
+        /// The plant's name.
+        plant: String,
+        /// The plant's state names.
+        states: String,
+    },
+    /// An Eventually part violates `a − t₀ ≤ T ≤ b − t₀`.
+    #[error("part {part} F[{a}, {b}]: the backup horizon T = {horizon} must satisfy a − t₀ ≤ T ≤ b − t₀ = [{lo}, {hi}] with t₀ = {t0} (DESIGN §3); change controller.horizon or the part's lead")]
+    Inconsistent {
+        /// 1-based part number.
+        part: usize,
+        /// Window start.
+        a: f64,
+        /// Window end.
+        b: f64,
+        /// `T`.
+        horizon: f64,
+        /// Backup start.
+        t0: f64,
+        /// `a − t₀`.
+        lo: f64,
+        /// `b − t₀`.
+        hi: f64,
+    },
+}
+
+/// The backup-CBF safety filter for one task: backups, their buffers and the QP, built once.
+pub struct SafetyFilter {
+    settings: Settings,
+    bounds: InputBounds,
+    task: Task,
+    always: AlwaysSet,
+    mpcs: Vec<MpcBackup>,
+    brake: BrakeBackup,
+    satisfied: Vec<bool>,
+    qp: FilterQp,
+    f: Vec<f64>,
+    g: DMatrix<f64>,
+    grad: Vec<f64>,
+    w: Vec<f64>,
+    fcl: Vec<f64>,
+    row: Vec<f64>,
+    scratch: Vec<f64>,
+}
+
+impl SafetyFilter {
+    /// Builds the filter for `task` on `plant`; validates settings, bounds and each schedule.
+    pub fn new<P: Plant + ?Sized>(
+        plant: &P,
+        task: Task,
+        settings: Settings,
+        bounds: InputBounds,
+    ) -> Result<Self, FilterError> {
+        let (n, m) = (plant.state_dim(), plant.input_dim());
+        settings.validate(m)?;
+        bounds.validate(m)?;
+        if task.state_names() != plant.state_names() {
+            return Err(FilterError::StateMismatch {
+                task: task.state_names().join(", "),
+                plant: plant.name().to_string(),
+                states: plant.state_names().join(", "),
+            });
+        }
+        let mut mpcs = Vec::new();
+        for i in task.eventually_indices() {
+            let part = &task.parts()[i];
+            let schedule = Schedule::new(
+                part.a,
+                part.b,
+                part.lead.unwrap_or(settings.lead),
+                settings.horizon,
+            );
+            if !schedule.is_consistent() {
+                return Err(FilterError::Inconsistent {
+                    part: i + 1,
+                    a: part.a,
+                    b: part.b,
+                    horizon: settings.horizon,
+                    t0: schedule.t0,
+                    lo: part.a - schedule.t0,
+                    hi: part.b - schedule.t0,
+                });
+            }
+            mpcs.push(MpcBackup::new(
+                i,
+                part.formula.clone(),
+                schedule,
+                &settings,
+                n,
+                m,
+            ));
+        }
+        let always = AlwaysSet::new(&task, settings.kappa, settings.gamma_always, n);
+        let brake = BrakeBackup::new(settings.brake_horizon, settings.brake_stages, n, m);
+        Ok(SafetyFilter {
+            satisfied: vec![false; task.parts().len()],
+            qp: FilterQp::new(settings.q.clone()),
+            settings,
+            bounds,
+            task,
+            always,
+            mpcs,
+            brake,
+            f: vec![0.0; n],
+            g: DMatrix::zeros(n, m),
+            grad: vec![0.0; n],
+            w: vec![0.0; n],
+            fcl: vec![0.0; n],
+            row: vec![0.0; m],
+            scratch: vec![0.0; n],
+        })
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The input bounds.
+    pub fn bounds(&self) -> &InputBounds {
+        &self.bounds
+    }
+
+    /// The task.
+    pub fn task(&self) -> &Task {
+        &self.task
+    }
+
+    /// The MPC backups, one per Eventually part.
+    pub fn backups(&self) -> &[MpcBackup] {
+        &self.mpcs
+    }
+
+    /// The braking backup's last plan.
+    pub fn brake_plan(&self) -> &BackupPlan {
+        self.brake.plan()
+    }
+
+    /// Which parts the controller considers reached (Eventually parts whose target was entered
+    /// inside the window). This is the controller's own belief; [`crate::monitor`] verifies.
+    pub fn reached(&self) -> &[bool] {
+        &self.satisfied
+    }
+
+    /// Whether an Eventually part's backup runs at `t` (inside `[t₀, b]` and not yet reached).
+    pub fn is_running(&self, backup: &MpcBackup, t: f64) -> bool {
+        !self.satisfied[backup.part] && backup.schedule.is_running(t)
+    }
+
+    /// One control step at time `t` and state `x`: writes the filtered input into `u`.
+    pub fn step<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        t: f64,
+        x: &[f64],
+        u_ref: &[f64],
+        u: &mut [f64],
+    ) -> StepReport {
+        let start = Instant::now();
+        self.update_reached(t, x);
+        let mut report = StepReport {
+            backups: Vec::new(),
+            brake: false,
+            qp: QpStatus::Solved,
+            rows: 0,
+            events: FallbackCounts::default(),
+            terminal_h: Vec::new(),
+            backup_time: Duration::ZERO,
+            filter_time: Duration::ZERO,
+        };
+        // Backups (17)–(19) and their sensitivities.
+        for k in 0..self.mpcs.len() {
+            if !self.is_running(&self.mpcs[k], t) {
+                self.mpcs[k].reset();
+                continue;
+            }
+            let status = self.mpcs[k].solve(plant, x, t, &self.always, &self.bounds);
+            match status {
+                MpcStatus::ShiftedPrevious => report.events.backup_infeasible += 1,
+                MpcStatus::Infeasible => report.events.backup_start_infeasible += 1,
+                MpcStatus::NotConverged { .. } => report.events.scp_not_converged += 1,
+                _ => {}
+            }
+            report.backups.push((self.mpcs[k].part, status));
+        }
+        let any_plan = self
+            .mpcs
+            .iter()
+            .any(|b| b.plan().is_some() && self.is_running(b, t));
+        if !any_plan
+            && self
+                .always
+                .any_active_within(t, t + self.settings.brake_horizon)
+        {
+            self.brake.compute(plant, x, t, &self.bounds);
+            report.brake = true;
+        }
+        let after_backups = Instant::now();
+        report.backup_time = after_backups - start;
+
+        // Rows of (21a) and (21b).
+        self.qp.clear();
+        plant.drift(x, &mut self.f);
+        plant.input_matrix(x, &mut self.g);
+        for k in 0..self.mpcs.len() {
+            if !self.is_running(&self.mpcs[k], t) || self.mpcs[k].plan().is_none() {
+                continue;
+            }
+            let h = self.eventually_row(plant, k, t, &mut report.events);
+            report.terminal_h.push((self.mpcs[k].part, h));
+            self.always_rows(k, &mut report.events);
+        }
+        if report.brake {
+            self.always_rows(usize::MAX, &mut report.events);
+        }
+        report.rows = self.qp.rows();
+        report.qp = self.qp.solve(u_ref, &self.bounds, u);
+        if report.qp != QpStatus::Solved {
+            report.events.qp_infeasible += 1;
+            self.fallback_input(plant, t, x, u_ref, u);
+        }
+        self.bounds.clamp(u);
+        report.filter_time = after_backups.elapsed();
+        report
+    }
+
+    /// Marks Eventually parts whose target holds now, inside their window.
+    fn update_reached(&mut self, t: f64, x: &[f64]) {
+        for (i, part) in self.task.parts().iter().enumerate() {
+            if part.op == Temporal::Eventually && part.in_window(t) && part.formula.value(x) >= 0.0
+            {
+                self.satisfied[i] = true;
+            }
+        }
+    }
+
+    /// Adds (21a) for backup `k`; returns `h_ψ(x_K)`.
+    fn eventually_row<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        k: usize,
+        t: f64,
+        events: &mut FallbackCounts,
+    ) -> f64 {
+        let backup = &self.mpcs[k];
+        let plan = backup.plan().expect("checked by the caller");
+        let x_k = plan.terminal();
+        let h = backup.target().smooth_value(
+            x_k,
+            self.settings.kappa,
+            &mut self.grad,
+            &mut self.scratch,
+        );
+        let s_k = &plan.sensitivities[plan.stages()];
+        // w = S_Kᵀ ∇h(x_K)
+        for (j, w) in self.w.iter_mut().enumerate() {
+            *w = (0..self.grad.len())
+                .map(|i| s_k[(i, j)] * self.grad[i])
+                .sum();
+        }
+        let mut rhs = -self.settings.gamma_eventually * h - dot(&self.w, &self.f);
+        if backup.schedule.epsilon_contracting(t) {
+            plant.vector_field(x_k, plan.terminal_input(), &mut self.fcl);
+            rhs += dot(&self.grad, &self.fcl);
+        }
+        let part = backup.part;
+        self.push_row(rhs, RowKind::Eventually(part), events);
+        h
+    }
+
+    /// Adds (21b) along backup `k` (`usize::MAX` for the braking backup).
+    fn always_rows(&mut self, k: usize, events: &mut FallbackCounts) {
+        let (plan, part) = if k == usize::MAX {
+            (self.brake.plan(), None)
+        } else {
+            let b = &self.mpcs[k];
+            (b.plan().expect("checked by the caller"), Some(b.part))
+        };
+        let last = match self.settings.always_rows {
+            AlwaysRows::AllStages => plan.stages(),
+            AlwaysRows::StageZero => 0,
+        };
+        // Collect rows first: the plan borrows `self` immutably.
+        let mut rows: Vec<(Vec<f64>, f64)> = Vec::with_capacity(last + 1);
+        for node in 0..=last {
+            let Some(h) =
+                self.always
+                    .value_grad(plan.state(node), plan.node_time(node), &mut self.grad)
+            else {
+                continue;
+            };
+            let s = &plan.sensitivities[node];
+            for (j, w) in self.w.iter_mut().enumerate() {
+                *w = (0..self.grad.len()).map(|i| s[(i, j)] * self.grad[i]).sum();
+            }
+            let rhs = -self.always.alpha(h) - dot(&self.w, &self.f);
+            rows.push((self.w.clone(), rhs));
+        }
+        for (node, (w, rhs)) in rows.into_iter().enumerate() {
+            self.w.copy_from_slice(&w);
+            self.push_row(rhs, RowKind::Always { part, node }, events);
+        }
+    }
+
+    /// Adds `(gᵀ w) · u ≥ rhs`, dropping it (and counting it if violated) when `gᵀ w ≈ 0`.
+    fn push_row(&mut self, rhs: f64, kind: RowKind, events: &mut FallbackCounts) {
+        for (j, r) in self.row.iter_mut().enumerate() {
+            *r = (0..self.w.len()).map(|i| self.g[(i, j)] * self.w[i]).sum();
+        }
+        let norm = self.row.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if norm <= AUTHORITY_EPS {
+            if rhs > 1e-9 {
+                events.uncontrollable_row += 1;
+            }
+            return;
+        }
+        self.qp.add_row(&self.row, rhs, kind);
+    }
+
+    /// The fallback input (DESIGN §5): `π_0` of the running Eventually backup with the earliest
+    /// deadline, else of the braking backup, else `u_ref`; clamped to `U` by the caller.
+    fn fallback_input<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        t: f64,
+        x: &[f64],
+        u_ref: &[f64],
+        u: &mut [f64],
+    ) {
+        let urgent = self
+            .mpcs
+            .iter()
+            .filter(|b| self.is_running(b, t))
+            .filter_map(|b| b.plan().map(|p| (b.schedule.b, p)))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((_, plan)) = urgent {
+            u.copy_from_slice(plan.input(0));
+            return;
+        }
+        let mut jac = DMatrix::zeros(u.len(), x.len());
+        if self.always.parts().is_empty() {
+            u.copy_from_slice(u_ref);
+        } else {
+            plant.braking_policy(x, &self.bounds.lower, &self.bounds.upper, u, &mut jac);
+        }
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}

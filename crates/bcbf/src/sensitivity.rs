@@ -1,0 +1,92 @@
+//! Sensitivity of a backup trajectory to its initial state, DESIGN §4.
+//!
+//! `S_k = ∂x_k/∂x₀` with `S₀ = I`. For an open-loop plan the inputs are held fixed and
+//! `S_{k+1} = A_k S_k` with `A_k = ∂F_Δ/∂x (x_k, π_k)`; for a feedback policy `π(x)` the closed-loop
+//! Jacobian is used, `S_{k+1} = (A_k + B_k ∂π/∂x(x_k)) S_k` (the discrete variational equation).
+//! The Jacobians come from [`Plant::step_jacobians`](crate::dynamics::Plant::step_jacobians), exact.
+
+use crate::dynamics::Plant;
+use nalgebra::DMatrix;
+
+/// Buffers for rollouts, built once per plant.
+#[derive(Debug, Clone)]
+pub struct RolloutWork {
+    a: DMatrix<f64>,
+    b: DMatrix<f64>,
+    k: DMatrix<f64>,
+    closed: DMatrix<f64>,
+}
+
+impl RolloutWork {
+    /// Buffers for an `n`-state, `m`-input plant.
+    pub fn new(n: usize, m: usize) -> Self {
+        RolloutWork {
+            a: DMatrix::zeros(n, n),
+            b: DMatrix::zeros(n, m),
+            k: DMatrix::zeros(m, n),
+            closed: DMatrix::zeros(n, n),
+        }
+    }
+}
+
+/// Rolls the plant out from `x0` under the open-loop inputs (`K × m`, row-major by stage) with stage
+/// length `dt`, writing the `K + 1` states (row-major) and sensitivities `S_0..S_K`.
+pub fn rollout_open_loop<P: Plant + ?Sized>(
+    plant: &P,
+    x0: &[f64],
+    inputs: &[f64],
+    dt: f64,
+    states: &mut [f64],
+    sens: &mut [DMatrix<f64>],
+    work: &mut RolloutWork,
+) {
+    let (n, m) = (plant.state_dim(), plant.input_dim());
+    let stages = inputs.len() / m;
+    debug_assert_eq!(states.len(), (stages + 1) * n);
+    debug_assert_eq!(sens.len(), stages + 1);
+    states[..n].copy_from_slice(x0);
+    sens[0].fill_with_identity();
+    for k in 0..stages {
+        let (done, next) = states.split_at_mut((k + 1) * n);
+        let xk = &done[k * n..];
+        let uk = &inputs[k * m..(k + 1) * m];
+        plant.step(xk, uk, dt, &mut next[..n]);
+        plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        let (prev, rest) = sens.split_at_mut(k + 1);
+        work.a.mul_to(&prev[k], &mut rest[0]);
+    }
+}
+
+/// Rolls the plant out from `x0` under the feedback policy `policy(x, u, ∂π/∂x)` for `stages` stages,
+/// writing states, the inputs used and the closed-loop sensitivities.
+#[allow(clippy::too_many_arguments)]
+pub fn rollout_closed_loop<P, F>(
+    plant: &P,
+    x0: &[f64],
+    stages: usize,
+    dt: f64,
+    mut policy: F,
+    states: &mut [f64],
+    inputs: &mut [f64],
+    sens: &mut [DMatrix<f64>],
+    work: &mut RolloutWork,
+) where
+    P: Plant + ?Sized,
+    F: FnMut(&[f64], &mut [f64], &mut DMatrix<f64>),
+{
+    let (n, m) = (plant.state_dim(), plant.input_dim());
+    states[..n].copy_from_slice(x0);
+    sens[0].fill_with_identity();
+    for k in 0..stages {
+        let (done, next) = states.split_at_mut((k + 1) * n);
+        let xk = &done[k * n..];
+        let uk = &mut inputs[k * m..(k + 1) * m];
+        policy(xk, uk, &mut work.k);
+        plant.step(xk, uk, dt, &mut next[..n]);
+        plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        work.closed.copy_from(&work.a);
+        work.closed.gemm(1.0, &work.b, &work.k, 1.0);
+        let (prev, rest) = sens.split_at_mut(k + 1);
+        work.closed.mul_to(&prev[k], &mut rest[0]);
+    }
+}

@@ -1,0 +1,201 @@
+//! Controller settings: every constant the paper leaves open, with documented defaults.
+
+use nalgebra::DMatrix;
+
+/// Errors in settings or input bounds.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct SettingsError {
+    /// The offending setting, by its scenario-file name.
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+fn err(field: &str, message: impl Into<String>) -> SettingsError {
+    SettingsError {
+        field: field.to_string(),
+        message: message.into(),
+    }
+}
+
+/// Which stages of each backup trajectory carry an Always row (21b) in the filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AlwaysRows {
+    /// Every node `k = 0..K` of every backup (the default; see DESIGN §5).
+    #[default]
+    AllStages,
+    /// Only `k = 0`, the paper's Remark 4.
+    StageZero,
+}
+
+/// The box `U = [lower, upper]` of admissible inputs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InputBounds {
+    /// Lower bounds, one per input.
+    pub lower: Vec<f64>,
+    /// Upper bounds, one per input.
+    pub upper: Vec<f64>,
+}
+
+impl InputBounds {
+    /// Symmetric bounds `|uᵢ| ≤ limit`.
+    pub fn symmetric(m: usize, limit: f64) -> Self {
+        InputBounds {
+            lower: vec![-limit; m],
+            upper: vec![limit; m],
+        }
+    }
+
+    /// Checks lengths against `m` and that `lower < upper`, finite.
+    pub fn validate(&self, m: usize) -> Result<(), SettingsError> {
+        if self.lower.len() != m {
+            return Err(err(
+                "input.lower",
+                format!("has {} entries, the model has {m} inputs", self.lower.len()),
+            ));
+        }
+        if self.upper.len() != m {
+            return Err(err(
+                "input.upper",
+                format!("has {} entries, the model has {m} inputs", self.upper.len()),
+            ));
+        }
+        for (i, (l, u)) in self.lower.iter().zip(&self.upper).enumerate() {
+            if !l.is_finite() || !u.is_finite() {
+                return Err(err("input", format!("bounds of input {i} must be finite")));
+            }
+            if l >= u {
+                return Err(err(
+                    "input",
+                    format!("lower bound {l} of input {i} must be below its upper bound {u}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Clamps `u` into the box.
+    pub fn clamp(&self, u: &mut [f64]) {
+        for ((ui, l), h) in u.iter_mut().zip(&self.lower).zip(&self.upper) {
+            *ui = ui.clamp(*l, *h);
+        }
+    }
+}
+
+/// Settings of the safety filter and its backups. Defaults are those of `scenarios/paper.toml`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// Control period `dt` in seconds (default 0.01).
+    pub dt: f64,
+    /// Backup horizon `T` in seconds (default 2).
+    pub horizon: f64,
+    /// MPC stages `K` (default 20); the stage length is `Δ = H(t)/K`.
+    pub stages: usize,
+    /// Terminal robustness weight `β_K` (default 100).
+    pub beta_terminal: f64,
+    /// Stage robustness weight `β_k`, `k < K` (default 1).
+    pub beta_stage: f64,
+    /// Class-K gain of the Eventually rows, `α(h) = γ_F h` (default 1).
+    pub gamma_eventually: f64,
+    /// Class-K gain of the Always rows and the MPC's discrete CBF, `α(h) = γ_G h` (default 5).
+    pub gamma_always: f64,
+    /// Smooth-minimum sharpness `κ` (default 10).
+    pub kappa: f64,
+    /// Filter weight `Q` (`m × m`, symmetric positive definite; default identity).
+    pub q: DMatrix<f64>,
+    /// Default lead: an Eventually part's backup starts at `t₀ = max(a − lead, 0)` (default 0.2 s).
+    pub lead: f64,
+    /// Which backup stages carry Always rows (default all).
+    pub always_rows: AlwaysRows,
+    /// Maximum sequential-convex iterations per backup solve (default 8).
+    pub scp_iterations: usize,
+    /// SCP stops when no input of the plan moves more than this (default 1e-4).
+    pub scp_tolerance: f64,
+    /// Horizon of the braking safety backup in seconds (default 2).
+    pub brake_horizon: f64,
+    /// Stages of the braking safety backup (default 20).
+    pub brake_stages: usize,
+    /// Plant integration substeps per control period, also the monitor's sampling (default 10).
+    pub substeps: usize,
+}
+
+impl Settings {
+    /// The defaults for an `m`-input plant.
+    pub fn defaults(m: usize) -> Self {
+        Settings {
+            dt: 0.01,
+            horizon: 2.0,
+            stages: 20,
+            beta_terminal: 100.0,
+            beta_stage: 1.0,
+            gamma_eventually: 1.0,
+            gamma_always: 5.0,
+            kappa: 10.0,
+            q: DMatrix::identity(m, m),
+            lead: 0.2,
+            always_rows: AlwaysRows::AllStages,
+            scp_iterations: 8,
+            scp_tolerance: 1e-4,
+            brake_horizon: 2.0,
+            brake_stages: 20,
+            substeps: 10,
+        }
+    }
+
+    /// Validates every field for an `m`-input plant.
+    pub fn validate(&self, m: usize) -> Result<(), SettingsError> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(err(name, format!("must be positive and finite, got {v}")))
+            }
+        };
+        let non_negative = |name: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(err(name, format!("must be ≥ 0 and finite, got {v}")))
+            }
+        };
+        positive("controller.dt", self.dt)?;
+        positive("controller.horizon", self.horizon)?;
+        positive("controller.beta_terminal", self.beta_terminal)?;
+        non_negative("controller.beta_stage", self.beta_stage)?;
+        positive("controller.gamma_eventually", self.gamma_eventually)?;
+        positive("controller.gamma_always", self.gamma_always)?;
+        positive("controller.kappa", self.kappa)?;
+        non_negative("controller.lead", self.lead)?;
+        positive("controller.scp_tolerance", self.scp_tolerance)?;
+        positive("controller.brake_horizon", self.brake_horizon)?;
+        let count = |name: &str, v: usize, lo: usize, hi: usize| {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(err(name, format!("must be between {lo} and {hi}, got {v}")))
+            }
+        };
+        count("controller.stages", self.stages, 1, 1000)?;
+        count("controller.brake_stages", self.brake_stages, 1, 1000)?;
+        count("controller.scp_iterations", self.scp_iterations, 1, 100)?;
+        count("sim.substeps", self.substeps, 1, 1000)?;
+        if self.q.nrows() != m || self.q.ncols() != m {
+            return Err(err(
+                "controller.q",
+                format!(
+                    "must be {m} × {m}, got {} × {}",
+                    self.q.nrows(),
+                    self.q.ncols()
+                ),
+            ));
+        }
+        if self.q.iter().any(|v| !v.is_finite()) || (&self.q - self.q.transpose()).amax() > 1e-12 {
+            return Err(err("controller.q", "must be finite and symmetric"));
+        }
+        if self.q.clone().cholesky().is_none() {
+            return Err(err("controller.q", "must be positive definite"));
+        }
+        Ok(())
+    }
+}
