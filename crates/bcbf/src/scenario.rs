@@ -1,1 +1,784 @@
-//! Scenario files (TOML).
+//! Scenario files (TOML): the plant, the task, input bounds, the reference input, the initial
+//! state and the controller settings, loaded and validated in one place. The format is documented
+//! in `docs/scenario.md`; `scenarios/paper.toml` is the built-in default ([`PAPER_TOML`]).
+//!
+//! Loading goes: text → [`ScenarioFile`] (unknown keys rejected) → a complete TOML table with every
+//! default filled in → `--set KEY=VALUE` overrides by dotted path (`input.upper`, `task.1.interval`),
+//! each of which must name an existing key → [`ScenarioFile`] again → [`Scenario`], validated with
+//! messages that name the field.
+
+use crate::dynamics::{DoubleIntegrator, Plant};
+use crate::settings::{AlwaysRows, InputBounds, Settings};
+use crate::sim::{Reference, Sinusoid};
+use crate::spec::{Predicate, Shape, Side, StateFormula, Task, Temporal};
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+/// The paper's Section V scenario, the built-in default.
+pub const PAPER_TOML: &str = include_str!("../../../scenarios/paper.toml");
+
+/// Errors in loading a scenario. Each names the file or field it concerns.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file is not valid TOML or does not match the format (with line and column).
+    #[error("{source_name}: {message}")]
+    Parse {
+        /// File name or `<built-in>`.
+        source_name: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// A field has an invalid value.
+    #[error("{source_name}: {field}: {message}")]
+    Invalid {
+        /// File name.
+        source_name: String,
+        /// Dotted field path.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A `--set` override is malformed or names a key that does not exist.
+    #[error("--set {assignment}: {message}")]
+    Override {
+        /// The `KEY=VALUE` text.
+        assignment: String,
+        /// What is wrong, with the valid keys.
+        message: String,
+    },
+}
+
+/// The file's structure; every field but the task has a default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// A name for reports.
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// Simulated time in seconds; default the task's latest window end.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration: Option<f64>,
+    /// The plant.
+    #[serde(default)]
+    pub model: ModelFile,
+    /// The initial state.
+    #[serde(default)]
+    pub initial: InitialFile,
+    /// Input bounds.
+    #[serde(default)]
+    pub input: InputFile,
+    /// The reference input.
+    #[serde(default)]
+    pub reference: ReferenceFile,
+    /// The task's parts.
+    pub task: Vec<PartFile>,
+    /// Controller settings.
+    #[serde(default)]
+    pub controller: ControllerFile,
+    /// Simulation settings.
+    #[serde(default)]
+    pub sim: SimFile,
+}
+
+fn default_name() -> String {
+    "scenario".into()
+}
+
+/// `[model]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    /// `double_integrator_2d` (default), `double_integrator_3d` or `double_integrator_1d`.
+    #[serde(default = "default_model")]
+    pub kind: String,
+    /// Gain `k` of the braking policy `u = clamp(−k v)` in 1/s (default 5).
+    #[serde(default = "default_brake_gain")]
+    pub brake_gain: f64,
+}
+
+fn default_model() -> String {
+    "double_integrator_2d".into()
+}
+fn default_brake_gain() -> f64 {
+    5.0
+}
+
+impl Default for ModelFile {
+    fn default() -> Self {
+        ModelFile {
+            kind: default_model(),
+            brake_gain: default_brake_gain(),
+        }
+    }
+}
+
+/// `[initial]`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialFile {
+    /// The initial state; default all zeros (at the origin, at rest).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state: Option<Vec<f64>>,
+}
+
+/// `[input]`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputFile {
+    /// Lower bounds; default −5 for every input.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lower: Option<Vec<f64>>,
+    /// Upper bounds; default 5 for every input.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upper: Option<Vec<f64>>,
+}
+
+/// `[reference]`: `kind = "sinusoid"` (default, the paper's) or `kind = "constant"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceFile {
+    /// `sinusoid` or `constant`.
+    #[serde(default = "default_reference_kind")]
+    pub kind: String,
+    /// Sinusoid offsets.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<Vec<f64>>,
+    /// Sinusoid amplitudes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub amplitude: Option<Vec<f64>>,
+    /// Sinusoid angular frequencies (rad/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frequency: Option<Vec<f64>>,
+    /// Sinusoid phases (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phase: Option<Vec<f64>>,
+    /// Constant value.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value: Option<Vec<f64>>,
+}
+
+fn default_reference_kind() -> String {
+    "sinusoid".into()
+}
+
+impl Default for ReferenceFile {
+    fn default() -> Self {
+        let s = Sinusoid::paper();
+        ReferenceFile {
+            kind: default_reference_kind(),
+            offset: Some(s.offset),
+            amplitude: Some(s.amplitude),
+            frequency: Some(s.frequency),
+            phase: Some(s.phase),
+            value: None,
+        }
+    }
+}
+
+/// One `[[task]]` part.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartFile {
+    /// `always` (or `G`) or `eventually` (or `F`).
+    pub op: String,
+    /// `[a, b]` in seconds.
+    pub interval: Vec<f64>,
+    /// Eventually parts: how long before `a` the backup starts (default `controller.lead`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lead: Option<f64>,
+    /// The conjoined predicates (none: `True`).
+    #[serde(default)]
+    pub predicates: Vec<PredicateFile>,
+}
+
+/// One predicate of a part.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PredicateFile {
+    /// `ball`, `box` or `half_plane`.
+    pub shape: String,
+    /// `inside` (default) or `outside`.
+    #[serde(default = "default_side")]
+    pub side: String,
+    /// State components; default the model's position vector.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub components: Option<Vec<String>>,
+    /// Ball centre.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub center: Option<Vec<f64>>,
+    /// Ball radius.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
+    /// Box lower corner.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lower: Option<Vec<f64>>,
+    /// Box upper corner.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upper: Option<Vec<f64>>,
+    /// Half-plane normal `n` (`n · q ≤ offset` inside).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub normal: Option<Vec<f64>>,
+    /// Half-plane offset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<f64>,
+}
+
+fn default_side() -> String {
+    "inside".into()
+}
+
+/// `[controller]`, mirroring [`Settings`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerFile {
+    /// Control period (s).
+    pub dt: f64,
+    /// Backup horizon `T` (s).
+    pub horizon: f64,
+    /// MPC stages `K`.
+    pub stages: usize,
+    /// `β_K`.
+    pub beta_terminal: f64,
+    /// `β_k`.
+    pub beta_stage: f64,
+    /// `γ_F`.
+    pub gamma_eventually: f64,
+    /// `γ_G`.
+    pub gamma_always: f64,
+    /// `κ`.
+    pub kappa: f64,
+    /// `Q`, rows; default identity.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q: Option<Vec<Vec<f64>>>,
+    /// Default lead (s).
+    pub lead: f64,
+    /// `all` or `stage0` (Remark 4).
+    pub always_rows: String,
+    /// SCP iterations.
+    pub scp_iterations: usize,
+    /// SCP tolerance.
+    pub scp_tolerance: f64,
+    /// Braking backup horizon (s).
+    pub brake_horizon: f64,
+    /// Braking backup stages.
+    pub brake_stages: usize,
+}
+
+impl Default for ControllerFile {
+    fn default() -> Self {
+        let s = Settings::defaults(1);
+        ControllerFile {
+            dt: s.dt,
+            horizon: s.horizon,
+            stages: s.stages,
+            beta_terminal: s.beta_terminal,
+            beta_stage: s.beta_stage,
+            gamma_eventually: s.gamma_eventually,
+            gamma_always: s.gamma_always,
+            kappa: s.kappa,
+            q: None,
+            lead: s.lead,
+            always_rows: "all".into(),
+            scp_iterations: s.scp_iterations,
+            scp_tolerance: s.scp_tolerance,
+            brake_horizon: s.brake_horizon,
+            brake_stages: s.brake_stages,
+        }
+    }
+}
+
+/// `[sim]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimFile {
+    /// Plant integration substeps per control period (also the monitor's sampling).
+    pub substeps: usize,
+}
+
+impl Default for SimFile {
+    fn default() -> Self {
+        SimFile {
+            substeps: Settings::defaults(1).substeps,
+        }
+    }
+}
+
+/// A reference input from a scenario file.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReferenceInput {
+    /// `offset + amplitude · sin(ω t + phase)`.
+    Sinusoid(Sinusoid),
+    /// A constant input.
+    Constant(Vec<f64>),
+}
+
+impl Reference for ReferenceInput {
+    fn eval(&self, t: f64, x: &[f64], out: &mut [f64]) {
+        match self {
+            ReferenceInput::Sinusoid(s) => s.eval(t, x, out),
+            ReferenceInput::Constant(v) => out.copy_from_slice(v),
+        }
+    }
+}
+
+/// A loaded, validated scenario.
+pub struct Scenario {
+    /// Name.
+    pub name: String,
+    /// The plant.
+    pub plant: Box<dyn Plant>,
+    /// The task.
+    pub task: Task,
+    /// Controller settings.
+    pub settings: Settings,
+    /// Input bounds.
+    pub bounds: InputBounds,
+    /// Reference input.
+    pub reference: ReferenceInput,
+    /// Initial state.
+    pub initial_state: Vec<f64>,
+    /// Simulated time.
+    pub duration: f64,
+    /// The complete file, defaults filled in and overrides applied.
+    pub file: ScenarioFile,
+}
+
+impl std::fmt::Debug for Scenario {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Scenario")
+            .field("name", &self.name)
+            .field("task", &self.task)
+            .finish()
+    }
+}
+
+impl Scenario {
+    /// The built-in paper scenario.
+    pub fn paper() -> Result<Scenario, ScenarioError> {
+        Self::from_toml::<&str>(PAPER_TOML, "<built-in paper scenario>", &[])
+    }
+
+    /// Loads a scenario from TOML text; `overrides` are `KEY=VALUE` assignments applied in order.
+    pub fn from_toml<S: AsRef<str>>(
+        text: &str,
+        source_name: &str,
+        overrides: &[S],
+    ) -> Result<Scenario, ScenarioError> {
+        let parse_err = |message: String| ScenarioError::Parse {
+            source_name: source_name.to_string(),
+            message,
+        };
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| parse_err(e.to_string()))?;
+        let file = if overrides.is_empty() {
+            file
+        } else {
+            let mut table = toml::Table::try_from(&file).map_err(|e| parse_err(e.to_string()))?;
+            for assignment in overrides {
+                apply_override(&mut table, assignment.as_ref())?;
+            }
+            table
+                .try_into()
+                .map_err(|e: toml::de::Error| ScenarioError::Override {
+                    assignment: overrides
+                        .iter()
+                        .map(|s| s.as_ref())
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                    message: e.to_string(),
+                })?
+        };
+        build(file, source_name)
+    }
+
+    /// Every settable key of this scenario, as dotted paths.
+    pub fn keys(&self) -> Vec<String> {
+        let table = toml::Table::try_from(&self.file).unwrap_or_default();
+        let mut keys = Vec::new();
+        collect_keys(&toml::Value::Table(table), "", &mut keys);
+        keys
+    }
+}
+
+fn collect_keys(value: &toml::Value, prefix: &str, out: &mut Vec<String>) {
+    let join = |k: &str| {
+        if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        }
+    };
+    match value {
+        toml::Value::Table(t) => t.iter().for_each(|(k, v)| collect_keys(v, &join(k), out)),
+        toml::Value::Array(a) if a.iter().all(|v| v.is_table()) && !a.is_empty() => a
+            .iter()
+            .enumerate()
+            .for_each(|(i, v)| collect_keys(v, &join(&i.to_string()), out)),
+        _ => out.push(prefix.to_string()),
+    }
+}
+
+/// Applies `KEY=VALUE` to a complete scenario table. VALUE is a TOML value (`[10, 10]`, `0.02`,
+/// `"stage0"`); a bare word is taken as a string. Lists are indexed by number (`task.1.interval`).
+fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), ScenarioError> {
+    let fail = |message: String| ScenarioError::Override {
+        assignment: assignment.to_string(),
+        message,
+    };
+    let (key, raw) = assignment
+        .split_once('=')
+        .ok_or_else(|| fail("expected KEY=VALUE".into()))?;
+    let path: Vec<&str> = key.trim().split('.').collect();
+    let (head, rest) = path
+        .split_first()
+        .expect("split yields at least one segment");
+    let Some(child) = table.get_mut(*head) else {
+        let valid = table.keys().cloned().collect::<Vec<_>>().join(", ");
+        return Err(fail(format!(
+            "unknown key `{head}`; valid keys here: {valid}"
+        )));
+    };
+    set_path(child, rest, head, parse_value(raw.trim())).map_err(fail)
+}
+
+fn set_path(
+    value: &mut toml::Value,
+    path: &[&str],
+    walked: &str,
+    new: toml::Value,
+) -> Result<(), String> {
+    let Some((head, rest)) = path.split_first() else {
+        *value = new;
+        return Ok(());
+    };
+    let here = join_key(walked, head);
+    match value {
+        toml::Value::Table(t) => {
+            let valid = t
+                .keys()
+                .map(|k| join_key(walked, k))
+                .collect::<Vec<_>>()
+                .join(", ");
+            let Some(child) = t.get_mut(*head) else {
+                return Err(format!("unknown key `{here}`; valid keys here: {valid}"));
+            };
+            set_path(child, rest, &here, new)
+        }
+        toml::Value::Array(items) => {
+            let len = items.len();
+            let Some(item) = head.parse::<usize>().ok().and_then(|i| items.get_mut(i)) else {
+                return Err(format!(
+                    "`{walked}` is a list of {len}: index it with 0..{}, e.g. `{walked}.0`",
+                    len.max(1) - 1
+                ));
+            };
+            set_path(item, rest, &here, new)
+        }
+        _ => Err(format!(
+            "`{walked}` is a value, not a table: set `{walked}` itself"
+        )),
+    }
+}
+
+fn join_key(prefix: &str, key: &str) -> String {
+    if prefix.is_empty() {
+        key.to_string()
+    } else {
+        format!("{prefix}.{key}")
+    }
+}
+
+fn parse_value(raw: &str) -> toml::Value {
+    let doc = format!("v = {raw}");
+    match doc.parse::<toml::Table>() {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or(toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.to_string()),
+    }
+}
+
+/// Builds and validates a scenario from its file structure.
+fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError> {
+    let invalid = |field: &str, message: String| ScenarioError::Invalid {
+        source_name: source_name.to_string(),
+        field: field.to_string(),
+        message,
+    };
+    let plant: Box<dyn Plant> = match file.model.kind.as_str() {
+        "double_integrator_1d" | "double_integrator_2d" | "double_integrator_3d" => {
+            let dim = (file.model.kind.as_bytes()[18] - b'0') as usize;
+            let mut p = DoubleIntegrator::new(dim);
+            if !(file.model.brake_gain.is_finite() && file.model.brake_gain > 0.0) {
+                return Err(invalid("model.brake_gain", format!("must be positive, got {}", file.model.brake_gain)));
+            }
+            p.brake_gain = file.model.brake_gain;
+            Box::new(p)
+        }
+        other => {
+            return Err(invalid(
+                "model.kind",
+                format!("unknown model `{other}`; known: double_integrator_1d, double_integrator_2d, double_integrator_3d"),
+            ))
+        }
+    };
+    let (n, m) = (plant.state_dim(), plant.input_dim());
+    let settings = settings_from(&file, m).map_err(|e| invalid(&e.field, e.message))?;
+    let bounds = InputBounds {
+        lower: file.input.lower.clone().unwrap_or_else(|| vec![-5.0; m]),
+        upper: file.input.upper.clone().unwrap_or_else(|| vec![5.0; m]),
+    };
+    bounds
+        .validate(m)
+        .map_err(|e| invalid(&e.field, e.message))?;
+    let initial_state = file.initial.state.clone().unwrap_or_else(|| vec![0.0; n]);
+    if initial_state.len() != n {
+        return Err(invalid(
+            "initial.state",
+            format!(
+                "has {} entries, the model has {n} states ({})",
+                initial_state.len(),
+                plant.state_names().join(", ")
+            ),
+        ));
+    }
+    if initial_state.iter().any(|v| !v.is_finite()) {
+        return Err(invalid("initial.state", "must be finite".into()));
+    }
+    let reference = reference_from(&file.reference, m).map_err(|(f, msg)| invalid(&f, msg))?;
+    let task = task_from(&file, plant.as_ref()).map_err(|(f, msg)| invalid(&f, msg))?;
+    let duration = file.duration.unwrap_or_else(|| task.horizon());
+    if !(duration.is_finite() && duration > 0.0) {
+        return Err(invalid(
+            "duration",
+            format!("must be positive and finite, got {duration}"),
+        ));
+    }
+    Ok(Scenario {
+        name: file.name.clone(),
+        plant,
+        task,
+        settings,
+        bounds,
+        reference,
+        initial_state,
+        duration,
+        file,
+    })
+}
+
+fn settings_from(
+    file: &ScenarioFile,
+    m: usize,
+) -> Result<Settings, crate::settings::SettingsError> {
+    let c = &file.controller;
+    let q = match &c.q {
+        None => DMatrix::identity(m, m),
+        Some(rows) => {
+            if rows.len() != m || rows.iter().any(|r| r.len() != m) {
+                return Err(crate::settings::SettingsError {
+                    field: "controller.q".into(),
+                    message: format!("must be {m} rows of {m} numbers"),
+                });
+            }
+            DMatrix::from_fn(m, m, |i, j| rows[i][j])
+        }
+    };
+    let always_rows = match c.always_rows.as_str() {
+        "all" => AlwaysRows::AllStages,
+        "stage0" => AlwaysRows::StageZero,
+        other => {
+            return Err(crate::settings::SettingsError {
+                field: "controller.always_rows".into(),
+                message: format!("must be `all` or `stage0` (the paper's Remark 4), got `{other}`"),
+            })
+        }
+    };
+    let settings = Settings {
+        dt: c.dt,
+        horizon: c.horizon,
+        stages: c.stages,
+        beta_terminal: c.beta_terminal,
+        beta_stage: c.beta_stage,
+        gamma_eventually: c.gamma_eventually,
+        gamma_always: c.gamma_always,
+        kappa: c.kappa,
+        q,
+        lead: c.lead,
+        always_rows,
+        scp_iterations: c.scp_iterations,
+        scp_tolerance: c.scp_tolerance,
+        brake_horizon: c.brake_horizon,
+        brake_stages: c.brake_stages,
+        substeps: file.sim.substeps,
+    };
+    settings.validate(m)?;
+    Ok(settings)
+}
+
+fn reference_from(r: &ReferenceFile, m: usize) -> Result<ReferenceInput, (String, String)> {
+    let vector =
+        |name: &str, v: &Option<Vec<f64>>, default: f64| -> Result<Vec<f64>, (String, String)> {
+            let v = v.clone().unwrap_or_else(|| vec![default; m]);
+            if v.len() != m {
+                return Err((
+                    format!("reference.{name}"),
+                    format!("has {} entries, the model has {m} inputs", v.len()),
+                ));
+            }
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err((format!("reference.{name}"), "must be finite".into()));
+            }
+            Ok(v)
+        };
+    match r.kind.as_str() {
+        "sinusoid" => Ok(ReferenceInput::Sinusoid(Sinusoid {
+            offset: vector("offset", &r.offset, 0.0)?,
+            amplitude: vector("amplitude", &r.amplitude, 0.0)?,
+            frequency: vector("frequency", &r.frequency, 0.0)?,
+            phase: vector("phase", &r.phase, 0.0)?,
+        })),
+        "constant" => Ok(ReferenceInput::Constant(vector("value", &r.value, 0.0)?)),
+        other => Err((
+            "reference.kind".into(),
+            format!("must be `sinusoid` or `constant`, got `{other}`"),
+        )),
+    }
+}
+
+fn task_from(file: &ScenarioFile, plant: &dyn Plant) -> Result<Task, (String, String)> {
+    if file.task.is_empty() {
+        return Err((
+            "task".into(),
+            "the task has no parts: add at least one [[task]]".into(),
+        ));
+    }
+    let mut builder = Task::builder(plant.state_names());
+    let position: Vec<String> = plant
+        .position()
+        .iter()
+        .map(|&i| plant.state_names()[i].clone())
+        .collect();
+    for (k, part) in file.task.iter().enumerate() {
+        let field = |f: &str| format!("task.{k}.{f}");
+        let op = match part.op.as_str() {
+            "always" | "G" | "globally" => Temporal::Always,
+            "eventually" | "F" | "finally" => Temporal::Eventually,
+            other => {
+                return Err((
+                    field("op"),
+                    format!("must be `always` or `eventually`, got `{other}`"),
+                ))
+            }
+        };
+        let [a, b] = part.interval[..] else {
+            return Err((
+                field("interval"),
+                format!("must be [a, b], got {} numbers", part.interval.len()),
+            ));
+        };
+        if !(a.is_finite() && b.is_finite() && 0.0 <= a && a <= b) {
+            return Err((
+                field("interval"),
+                format!("must satisfy 0 ≤ a ≤ b, finite; got [{a}, {b}]"),
+            ));
+        }
+        if op == Temporal::Always && part.lead.is_some() {
+            return Err((field("lead"), "applies to eventually parts only".into()));
+        }
+        let mut literals = Vec::new();
+        for (j, p) in part.predicates.iter().enumerate() {
+            let pfield = |f: &str| format!("task.{k}.predicates.{j}.{f}");
+            literals.push(predicate_from(p, &position, plant.state_names(), &pfield)?);
+        }
+        builder = builder.part(op, a, b, StateFormula::all(literals), part.lead);
+    }
+    builder.build().map_err(|e| ("task".into(), e.to_string()))
+}
+
+fn predicate_from(
+    p: &PredicateFile,
+    position: &[String],
+    state_names: &[String],
+    field: &dyn Fn(&str) -> String,
+) -> Result<Predicate, (String, String)> {
+    let components = p.components.clone().unwrap_or_else(|| position.to_vec());
+    let side = match p.side.as_str() {
+        "inside" => Side::Inside,
+        "outside" => Side::Outside,
+        other => {
+            return Err((
+                field("side"),
+                format!("must be `inside` or `outside`, got `{other}`"),
+            ))
+        }
+    };
+    let need = |name: &str, v: &Option<Vec<f64>>| {
+        v.clone()
+            .ok_or_else(|| (field(name), format!("a {} needs `{name}`", p.shape)))
+    };
+    let need1 = |name: &str, v: Option<f64>| {
+        v.ok_or_else(|| (field(name), format!("a {} needs `{name}`", p.shape)))
+    };
+    let unused = |names: &[(&str, bool)]| -> Result<(), (String, String)> {
+        match names.iter().find(|(_, present)| *present) {
+            Some((name, _)) => Err((field(name), format!("does not apply to a {}", p.shape))),
+            None => Ok(()),
+        }
+    };
+    let shape = match p.shape.as_str() {
+        "ball" => {
+            unused(&[
+                ("lower", p.lower.is_some()),
+                ("upper", p.upper.is_some()),
+                ("normal", p.normal.is_some()),
+                ("offset", p.offset.is_some()),
+            ])?;
+            Shape::Ball {
+                center: need("center", &p.center)?,
+                radius: need1("radius", p.radius)?,
+            }
+        }
+        "box" => {
+            unused(&[
+                ("center", p.center.is_some()),
+                ("radius", p.radius.is_some()),
+                ("normal", p.normal.is_some()),
+                ("offset", p.offset.is_some()),
+            ])?;
+            Shape::Box {
+                lower: need("lower", &p.lower)?,
+                upper: need("upper", &p.upper)?,
+            }
+        }
+        "half_plane" => {
+            unused(&[
+                ("center", p.center.is_some()),
+                ("radius", p.radius.is_some()),
+                ("lower", p.lower.is_some()),
+                ("upper", p.upper.is_some()),
+            ])?;
+            Shape::HalfPlane {
+                normal: need("normal", &p.normal)?,
+                offset: need1("offset", p.offset)?,
+            }
+        }
+        other => {
+            return Err((
+                field("shape"),
+                format!("must be `ball`, `box` or `half_plane`, got `{other}`"),
+            ))
+        }
+    };
+    let mut predicate = Predicate::new(&components, shape, side);
+    predicate.resolve(state_names).map_err(|e| {
+        let name = match &e {
+            crate::spec::SpecError::UnknownComponent { .. } => "components",
+            crate::spec::SpecError::Dimension { what, .. } => what,
+            crate::spec::SpecError::Range { what, .. } => {
+                what.split_whitespace().next().unwrap_or("shape")
+            }
+        };
+        (field(name), e.to_string())
+    })?;
+    Ok(predicate)
+}

@@ -90,13 +90,17 @@ pub struct StepRecord {
     pub step_time: Duration,
 }
 
-/// One backup trajectory as recorded: `(step, part, states)`, part `None` for braking.
+/// One backup trajectory as recorded at a control step.
 #[derive(Debug, Clone)]
 pub struct BackupRecord {
     /// Control step index.
     pub step: usize,
     /// Task part index, `None` for the braking backup.
     pub part: Option<usize>,
+    /// Time of node 0.
+    pub start_time: f64,
+    /// Stage length `Δ`.
+    pub stage_dt: f64,
     /// States `x_0..x_K`, row-major.
     pub states: Vec<f64>,
 }
@@ -267,20 +271,21 @@ fn active_parts(filter: &SafetyFilter, t: f64) -> Vec<usize> {
 }
 
 fn record_backups(run: &mut Run, filter: &SafetyFilter, step: usize, t: f64, brake: bool) {
+    let mut push = |part: Option<usize>, plan: &crate::backup::BackupPlan| {
+        run.backups.push(BackupRecord {
+            step,
+            part,
+            start_time: plan.start_time,
+            stage_dt: plan.stage_dt,
+            states: plan.states.clone(),
+        })
+    };
     for b in filter.backups() {
         if let (true, Some(plan)) = (filter.is_running(b, t), b.plan()) {
-            run.backups.push(BackupRecord {
-                step,
-                part: Some(b.part),
-                states: plan.states.clone(),
-            });
+            push(Some(b.part), plan);
         }
     }
     if brake {
-        run.backups.push(BackupRecord {
-            step,
-            part: None,
-            states: filter.brake_plan().states.clone(),
-        });
+        push(None, filter.brake_plan());
     }
 }

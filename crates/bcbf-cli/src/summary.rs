@@ -1,0 +1,178 @@
+//! The run's summary: `summary.json` and the printed human summary.
+
+use bcbf::monitor::Verdict;
+use bcbf::scenario::Scenario;
+use bcbf::sim::Run;
+use bcbf::spec::Temporal;
+use serde_json::{json, Value};
+use std::fmt::Write;
+use std::path::Path;
+use std::time::Duration;
+
+/// `{median, p95, max}` of durations, in microseconds.
+pub fn stats_us(samples: impl Iterator<Item = Duration>) -> Value {
+    let mut v: Vec<f64> = samples.map(|d| d.as_secs_f64() * 1e6).collect();
+    if v.is_empty() {
+        return json!({ "median": null, "p95": null, "max": null });
+    }
+    v.sort_by(f64::total_cmp);
+    let pick = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    json!({ "median": pick(0.5), "p95": pick(0.95), "max": v[v.len() - 1] })
+}
+
+/// A JSON number, or `null` for a non-finite value.
+fn num(v: f64) -> Value {
+    if v.is_finite() {
+        json!(v)
+    } else {
+        Value::Null
+    }
+}
+
+/// The content of `summary.json`.
+pub fn json(scenario: &Scenario, run: &Run, verdict: &Verdict) -> Value {
+    let parts: Vec<Value> = verdict
+        .parts
+        .iter()
+        .map(|p| {
+            let part = &scenario.task.parts()[p.part];
+            let mut o = json!({
+                "part": p.part + 1,
+                "kind": part.op.name(),
+                "interval": [p.interval.0, p.interval.1],
+                "formula": part.formula.to_string(),
+                "robustness": num(p.robustness),
+                "satisfied": p.satisfied,
+                "critical_time": p.critical_time,
+            });
+            match p.op {
+                Temporal::Eventually => {
+                    o["reach_time"] = p.reach_time.map_or(Value::Null, |t| json!(t))
+                }
+                Temporal::Always => o["min_h"] = p.min_h.map_or(Value::Null, num),
+            }
+            o
+        })
+        .collect();
+    let fallbacks: serde_json::Map<String, Value> = run
+        .fallbacks
+        .entries()
+        .iter()
+        .map(|(k, v)| (k.to_string(), json!(v)))
+        .collect();
+    json!({
+        "scenario": scenario.name,
+        "model": scenario.plant.name(),
+        "task": scenario.task.to_string(),
+        "satisfied": verdict.satisfied,
+        "robustness": num(verdict.robustness),
+        "parts": parts,
+        "fallbacks": fallbacks,
+        "timing_us": {
+            "step": stats_us(run.steps.iter().map(|s| s.step_time)),
+            "backup": stats_us(run.steps.iter().map(|s| s.backup_time)),
+            "filter": stats_us(run.steps.iter().map(|s| s.filter_time)),
+        },
+        "steps": run.steps.len(),
+        "dt": scenario.settings.dt,
+        "duration": scenario.duration,
+        "monitor_samples": run.sample_times.len(),
+        "filter_modified_steps": run.steps.iter().filter(|s| s.u.iter().zip(&s.u_ref).any(|(a, b)| (a - b).abs() > 1e-6)).count(),
+        "final_state": run.final_state,
+    })
+}
+
+/// One line: satisfied or violated, with the robustness.
+pub fn verdict_line(verdict: &Verdict) -> String {
+    let word = if verdict.satisfied {
+        "satisfied"
+    } else {
+        "VIOLATED"
+    };
+    format!("{word} (robustness {:.4})", verdict.robustness)
+}
+
+/// The printed summary.
+pub fn human(scenario: &Scenario, run: &Run, verdict: &Verdict, out: &Path) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "scenario {} ({}): {} steps of {} s, monitor on {} samples",
+        scenario.name,
+        scenario.plant.name(),
+        run.steps.len(),
+        scenario.settings.dt,
+        run.sample_times.len()
+    );
+    let _ = writeln!(s, "task: {}", scenario.task);
+    let _ = writeln!(s, "{}", verdict_line(verdict));
+    for p in &verdict.parts {
+        let part = &scenario.task.parts()[p.part];
+        let head = format!(
+            "  part {} {}[{}, {}]",
+            p.part + 1,
+            if p.op == Temporal::Always { "G" } else { "F" },
+            part.a,
+            part.b
+        );
+        let mark = if p.satisfied { "ok" } else { "FAILS" };
+        match p.op {
+            Temporal::Always => {
+                let _ = writeln!(
+                    s,
+                    "{head}  {mark}  clearance min h = {:.4} at t = {:.3} s",
+                    p.robustness, p.critical_time
+                );
+            }
+            Temporal::Eventually => match p.reach_time {
+                Some(t) => {
+                    let _ = writeln!(
+                        s,
+                        "{head}  {mark}  reached at t = {t:.3} s (robustness {:.4})",
+                        p.robustness
+                    );
+                }
+                None => {
+                    let _ = writeln!(
+                        s,
+                        "{head}  {mark}  not reached (best h = {:.4} at t = {:.3} s)",
+                        p.robustness, p.critical_time
+                    );
+                }
+            },
+        }
+    }
+    let events: Vec<String> = run
+        .fallbacks
+        .entries()
+        .iter()
+        .filter(|e| e.1 > 0)
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    let _ = writeln!(
+        s,
+        "fallbacks: {}",
+        if events.is_empty() {
+            "none".to_string()
+        } else {
+            events.join(", ")
+        }
+    );
+    let t = |v: &Value, k: &str| v[k]["median"].as_f64().unwrap_or(f64::NAN);
+    let timing = json(scenario, run, verdict)["timing_us"].clone();
+    let _ = writeln!(
+        s,
+        "time per step: median {:.0} µs (backup {:.0} µs, filter {:.0} µs), p95 {:.0} µs, max {:.0} µs",
+        t(&timing, "step"),
+        t(&timing, "backup"),
+        t(&timing, "filter"),
+        timing["step"]["p95"].as_f64().unwrap_or(f64::NAN),
+        timing["step"]["max"].as_f64().unwrap_or(f64::NAN),
+    );
+    let _ = writeln!(
+        s,
+        "wrote {}/{{trajectory.csv, backups.csv, summary.json}}",
+        out.display()
+    );
+    s
+}
