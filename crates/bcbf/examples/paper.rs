@@ -42,7 +42,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     println!("fallbacks: {:?}", run.fallbacks);
-    for s in run.steps.iter().step_by(20) {
+    for s in run.steps.iter().filter(|s| {
+        std::env::var("ALL").is_ok()
+            || (s.t * 100.0).round() as usize % 20 == 0
+            || s.qp != bcbf::filter::QpStatus::Solved
+    }) {
         println!(
             "t={:.2} x=[{:.2},{:.2},{:.2},{:.2}] u=[{:.2},{:.2}] ref=[{:.2},{:.2}] act={:?} th={:?} b={:?} brake={} qp={:?} rows={}",
             s.t, s.x[0], s.x[1], s.x[2], s.x[3], s.u[0], s.u[1], s.u_ref[0], s.u_ref[1], s.active,

@@ -119,15 +119,17 @@ impl FilterQp {
         let rows = self.rows();
         // P = 2Q (upper triangle), q = −2Q u_ref.
         let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
-        let mut lin = vec![0.0; m];
-        for i in 0..m {
-            for j in 0..m {
-                if i <= j && self.q[(i, j)] != 0.0 {
+        let lin: Vec<f64> = (&self.q * nalgebra::DVector::from_column_slice(u_ref) * -2.0)
+            .iter()
+            .copied()
+            .collect();
+        for j in 0..m {
+            for i in 0..=j {
+                if self.q[(i, j)] != 0.0 {
                     pi.push(i);
                     pj.push(j);
                     pv.push(2.0 * self.q[(i, j)]);
                 }
-                lin[i] -= 2.0 * self.q[(i, j)] * u_ref[j];
             }
         }
         let p = CscMatrix::new_from_triplets(m, m, pi, pj, pv);
@@ -216,10 +218,12 @@ pub enum FilterError {
         states: String,
     },
     /// An Eventually part violates `a − t₀ ≤ T ≤ b − t₀`.
-    #[error("part {part} F[{a}, {b}]: the backup horizon T = {horizon} must satisfy a − t₀ ≤ T ≤ b − t₀ = [{lo}, {hi}] with t₀ = {t0} (DESIGN §3); change controller.horizon or the part's lead")]
+    #[error("part {part} (task.{index}) F[{a}, {b}]: the backup horizon controller.horizon = {horizon} must satisfy a − t₀ ≤ T ≤ b − t₀, here [{lo}, {hi}] with t₀ = max(a − lead, 0) = {t0} (docs/method.md, the contractive horizon); change controller.horizon or the part's lead")]
     Inconsistent {
         /// 1-based part number.
         part: usize,
+        /// 0-based index in the scenario's `task` list.
+        index: usize,
         /// Window start.
         a: f64,
         /// Window end.
@@ -284,6 +288,7 @@ impl SafetyFilter {
             if !schedule.is_consistent() {
                 return Err(FilterError::Inconsistent {
                     part: i + 1,
+                    index: i,
                     a: part.a,
                     b: part.b,
                     horizon: settings.horizon,

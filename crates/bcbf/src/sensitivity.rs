@@ -3,7 +3,7 @@
 //! `S_k = ∂x_k/∂x₀` with `S₀ = I`. For an open-loop plan the inputs are held fixed and
 //! `S_{k+1} = A_k S_k` with `A_k = ∂F_Δ/∂x (x_k, π_k)`; for a feedback policy `π(x)` the closed-loop
 //! Jacobian is used, `S_{k+1} = (A_k + B_k ∂π/∂x(x_k)) S_k` (the discrete variational equation).
-//! The Jacobians come from [`Plant::step_jacobians`](crate::dynamics::Plant::step_jacobians), exact.
+//! The Jacobians come from [`Plant::step_jacobians`], exact.
 
 use crate::dynamics::Plant;
 use nalgebra::DMatrix;

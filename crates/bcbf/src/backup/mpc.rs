@@ -257,6 +257,7 @@ impl MpcBackup {
     }
 
     /// One convex subproblem around `self.iterate`; on success the new iterate is in `self.candidate`.
+    #[allow(clippy::too_many_arguments)]
     fn convex_step<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
@@ -331,12 +332,12 @@ impl MpcBackup {
             for i in 0..n {
                 let mut e = node(k + 1).component(i);
                 let mut c = self.next[i];
-                for j in 0..n {
-                    c -= self.a[(i, j)] * xb[j];
+                for (j, xbj) in xb.iter().enumerate() {
+                    c -= self.a[(i, j)] * xbj;
                     e.add_scaled(&node(k).component(j), -self.a[(i, j)]);
                 }
-                for j in 0..m {
-                    c -= self.b[(i, j)] * ub[j];
+                for (j, ubj) in ub.iter().enumerate() {
+                    c -= self.b[(i, j)] * ubj;
                     e.terms.push((k * m + j, -self.b[(i, j)]));
                 }
                 e.constant -= c;

@@ -1,0 +1,295 @@
+//! The `bcbf` binary as a user runs it: exit statuses, output files, and the messages for bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bcbf(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_bcbf"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("bcbf-cli-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn paper_file() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/paper.toml")
+}
+
+/// Writes the paper scenario with one line replaced, returning the file's path.
+fn edited_paper(dir: &Path, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(paper_file()).unwrap();
+    assert!(
+        text.contains(from),
+        "fixture line `{from}` not in paper.toml"
+    );
+    let path = dir.join("edited.toml");
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    path
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The default run is the paper scenario: satisfied (exit 0), with the files and fields the docs promise.
+#[test]
+fn default_run_is_the_satisfied_paper_scenario() {
+    let out = temp_dir("default");
+    let o = bcbf(&["run", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "stderr: {}", stderr(&o));
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let mut lines = traj.lines();
+    assert_eq!(lines.next(), Some("t,px,py,vx,vy,ax,ay,ax_ref,ay_ref"));
+    assert_eq!(lines.count(), 601, "600 control steps plus the final state");
+    let backups = std::fs::read_to_string(out.join("backups.csv")).unwrap();
+    assert!(backups.starts_with("step,t,part,stage,px,py,vx,vy\n"));
+    let s = summary(&out);
+    assert_eq!(s["satisfied"], true);
+    assert!(s["robustness"].as_f64().unwrap() > 0.0);
+    let parts = s["parts"].as_array().unwrap();
+    assert_eq!(parts.len(), 3);
+    assert_eq!(parts[0]["kind"], "always");
+    assert!(parts[0]["min_h"].as_f64().unwrap() > 0.0);
+    for (p, (a, b)) in parts[1..].iter().zip([(0.2, 3.0), (3.2, 6.0)]) {
+        let t = p["reach_time"].as_f64().expect("reached");
+        assert!((a..=b).contains(&t), "reach time {t} outside [{a}, {b}]");
+    }
+    for phase in ["step", "backup", "filter"] {
+        for stat in ["median", "p95", "max"] {
+            assert!(
+                s["timing_us"][phase][stat].as_f64().unwrap() > 0.0,
+                "{phase}.{stat}"
+            );
+        }
+    }
+    for key in [
+        "qp_infeasible",
+        "backup_infeasible",
+        "backup_start_infeasible",
+        "scp_not_converged",
+    ] {
+        assert!(s["fallbacks"][key].is_u64(), "{key}");
+    }
+    let printed = String::from_utf8_lossy(&o.stdout);
+    assert!(printed.contains("satisfied"), "{printed}");
+    assert!(printed.contains("reached at t ="), "{printed}");
+}
+
+/// The scenario file on disk gives the same run as the built-in default.
+#[test]
+fn paper_file_equals_built_in_default() {
+    let (a, b) = (temp_dir("file-a"), temp_dir("file-b"));
+    assert_eq!(
+        bcbf(&["run", "--out", a.to_str().unwrap(), "--quiet"])
+            .status
+            .code(),
+        Some(0)
+    );
+    let o = bcbf(&[
+        "run",
+        paper_file().to_str().unwrap(),
+        "--out",
+        b.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    let read = |d: &Path| std::fs::read_to_string(d.join("trajectory.csv")).unwrap();
+    assert_eq!(read(&a), read(&b));
+}
+
+/// With doubled input bounds the default all-stages mode still keeps the obstacle's h positive.
+#[test]
+fn wider_bounds_keep_the_obstacle_clear() {
+    let out = temp_dir("wide");
+    let o = bcbf(&[
+        "run",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "input.upper=[10,10]",
+        "--set",
+        "input.lower=[-10,-10]",
+    ]);
+    assert!(
+        matches!(o.status.code(), Some(0 | 1)),
+        "stderr: {}",
+        stderr(&o)
+    );
+    let s = summary(&out);
+    assert!(s["parts"][0]["min_h"].as_f64().unwrap() > 0.0);
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let max_u = traj
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(5).and_then(|v| v.parse::<f64>().ok()))
+        .fold(0.0_f64, |m, v| m.max(v.abs()));
+    assert!(
+        max_u > 5.0 && max_u <= 10.0 + 1e-9,
+        "the override took effect: max |ax| = {max_u}"
+    );
+}
+
+/// An unreachable target makes the run complete with exit status 1.
+#[test]
+fn violated_task_exits_1() {
+    let dir = temp_dir("violated");
+    let file = edited_paper(
+        &dir,
+        "center = [6.0, 5.0], radius = 1.0",
+        "center = [60.0, 50.0], radius = 1.0",
+    );
+    let o = bcbf(&[
+        "run",
+        file.to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "stderr: {}", stderr(&o));
+    assert_eq!(summary(&dir.join("out"))["satisfied"], false);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("VIOLATED"));
+}
+
+/// Each bad input exits 2 with a message naming what and where.
+#[test]
+fn bad_inputs_exit_2_with_a_message_naming_the_field() {
+    let dir = temp_dir("bad");
+    let cases: &[(&str, &str, &[&str])] = &[
+        (
+            "radius = 1.5",
+            "radius = -1.5",
+            &["task.0.predicates.0.radius", "positive"],
+        ),
+        ("dt = 0.01", "dt = 0.0", &["controller.dt", "positive"]),
+        (
+            "dt = 0.01",
+            "dtt = 0.01",
+            &["unknown field `dtt`", "horizon"],
+        ),
+        (
+            "lower = [-5.0, -5.0]",
+            "lower = [-5.0]",
+            &["input.lower", "2 inputs"],
+        ),
+        (
+            "state = [0.0, 0.0, 0.0, 0.0]",
+            "state = [0.0, 0.0]",
+            &["initial.state", "4 states"],
+        ),
+        (
+            "horizon = 2.0",
+            "horizon = 4.0",
+            &["T = 4", "a − t₀ ≤ T ≤ b − t₀"],
+        ),
+        (
+            "op = \"always\"",
+            "op = \"until\"",
+            &["task.0.op", "`always` or `eventually`"],
+        ),
+        (
+            "interval = [0.2, 3.0]",
+            "interval = [3.0, 0.2]",
+            &["task.1.interval", "0 ≤ a ≤ b"],
+        ),
+        (
+            "kind = \"double_integrator_2d\"",
+            "kind = \"unicycle\"",
+            &["model.kind", "unknown model `unicycle`"],
+        ),
+        (
+            "always_rows = \"all\"",
+            "always_rows = \"some\"",
+            &["controller.always_rows", "stage0"],
+        ),
+        (
+            "shape = \"ball\", side = \"outside\"",
+            "shape = \"ball\", side = \"outsid\"",
+            &["task.0.predicates.0.side"],
+        ),
+        (
+            "stages = 20",
+            "stages = 0",
+            &["controller.stages", "between 1 and"],
+        ),
+        (
+            "name = \"paper\"",
+            "name = \"paper",
+            &["edited.toml", "line"],
+        ),
+    ];
+    for (from, to, expected) in cases {
+        let file = edited_paper(&dir, from, to);
+        let o = bcbf(&[
+            "run",
+            file.to_str().unwrap(),
+            "--out",
+            dir.join("out").to_str().unwrap(),
+        ]);
+        let err = stderr(&o);
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "`{to}` should be rejected; stderr: {err}"
+        );
+        for e in *expected {
+            assert!(err.contains(e), "`{to}`: expected `{e}` in: {err}");
+        }
+    }
+}
+
+/// A `--set` with an unknown key names the valid keys; a missing file is reported by path.
+#[test]
+fn bad_overrides_and_missing_files_exit_2() {
+    let o = bcbf(&[
+        "run",
+        "--out",
+        temp_dir("set").to_str().unwrap(),
+        "--set",
+        "input.uper=[1,1]",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(
+        err.contains("unknown key `input.uper`")
+            && err.contains("input.upper")
+            && err.contains("input.lower"),
+        "{err}"
+    );
+
+    let o = bcbf(&[
+        "run",
+        "--out",
+        temp_dir("set2").to_str().unwrap(),
+        "--set",
+        "controller.dt",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("expected KEY=VALUE"));
+
+    let o = bcbf(&[
+        "run",
+        "--out",
+        temp_dir("set3").to_str().unwrap(),
+        "--set",
+        "task.7.interval=[0,1]",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("`task` is a list of 3"),
+        "{}",
+        stderr(&o)
+    );
+
+    let o = bcbf(&["run", "/nonexistent/scenario.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("cannot read scenario /nonexistent/scenario.toml"));
+}
