@@ -1,7 +1,7 @@
 //! The paper's Section V scenario built with the Rust API: a 2-D double integrator avoids an
 //! obstacle during [0, 6] s while reaching one target in [0.2, 3] s and another in [3.2, 6] s.
 //!
-//! Run with `cargo run --release -p bcbf --example paper`.
+//! Run with `cargo run --release -p bcbf --example paper [INPUT_LIMIT]` (default limit 5).
 
 use bcbf::dynamics::{DoubleIntegrator, Plant};
 use bcbf::filter::SafetyFilter;
@@ -42,16 +42,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     println!("fallbacks: {:?}", run.fallbacks);
-    for s in run.steps.iter().filter(|s| {
-        std::env::var("ALL").is_ok()
-            || (s.t * 100.0).round() as usize % 20 == 0
-            || s.qp != bcbf::filter::QpStatus::Solved
-    }) {
+    for s in run.steps.iter().step_by(50) {
         println!(
-            "t={:.2} x=[{:.2},{:.2},{:.2},{:.2}] u=[{:.2},{:.2}] ref=[{:.2},{:.2}] act={:?} th={:?} b={:?} brake={} qp={:?} rows={}",
-            s.t, s.x[0], s.x[1], s.x[2], s.x[3], s.u[0], s.u[1], s.u_ref[0], s.u_ref[1], s.active,
-            s.terminal_h.iter().map(|(_, h)| format!("{h:.3}")).collect::<Vec<_>>(),
-            s.backups.iter().map(|(_, b)| b.name()).collect::<Vec<_>>(), s.brake, s.qp, s.rows
+            "t = {:.2}  p = ({:.2}, {:.2})  u = ({:.2}, {:.2})  u_ref = ({:.2}, {:.2})  qp {}",
+            s.t,
+            s.x[0],
+            s.x[1],
+            s.u[0],
+            s.u[1],
+            s.u_ref[0],
+            s.u_ref[1],
+            s.qp.name()
         );
     }
     Ok(())

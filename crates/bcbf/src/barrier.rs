@@ -27,7 +27,14 @@ pub struct AlwaysPart {
 impl AlwaysPart {
     /// Whether the part is active at `t` (closed window).
     pub fn is_active(&self, t: f64) -> bool {
-        self.a - WINDOW_EPS <= t && t <= self.b + WINDOW_EPS
+        self.overlaps(t, t)
+    }
+
+    /// Whether the window meets `[t0, t1]`. A backup node `k` carries the part when its window
+    /// meets the stage `[t_{k−1}, t_k]` leading to the node, so a window that closes between two
+    /// nodes still constrains the node after it (conservative in the stage's interior).
+    pub fn overlaps(&self, t0: f64, t1: f64) -> bool {
+        self.a - WINDOW_EPS <= t1 && t0 <= self.b + WINDOW_EPS
     }
 }
 
@@ -88,8 +95,19 @@ impl AlwaysSet {
     /// `h_G(x, t)` and `∇ₓh_G` into `grad`, or `None` when no part is active at `t`.
     /// `h_G` has no explicit time dependence between switches, so `∂h_G/∂t = 0` there.
     pub fn value_grad(&mut self, x: &[f64], t: f64, grad: &mut [f64]) -> Option<f64> {
+        self.value_grad_during(x, t, t, grad)
+    }
+
+    /// `h_G` over the parts whose window meets `[t0, t1]` (see [`AlwaysPart::overlaps`]).
+    pub fn value_grad_during(
+        &mut self,
+        x: &[f64],
+        t0: f64,
+        t1: f64,
+        grad: &mut [f64],
+    ) -> Option<f64> {
         let mut acc = SmoothMin::new(self.kappa);
-        for part in self.parts.iter().filter(|p| p.is_active(t)) {
+        for part in self.parts.iter().filter(|p| p.overlaps(t0, t1)) {
             for mu in part.formula.literals() {
                 let h = mu.value_grad(x, &mut self.scratch);
                 acc.push(h, &self.scratch, grad);

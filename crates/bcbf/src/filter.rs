@@ -467,6 +467,9 @@ impl SafetyFilter {
             &mut self.grad,
             &mut self.scratch,
         );
+        if !h.is_finite() {
+            return h; // ψ = True: nothing to reach, no row.
+        }
         let s_k = &plan.sensitivities[plan.stages()];
         // w = S_Kᵀ ∇h(x_K)
         for (j, w) in self.w.iter_mut().enumerate() {
@@ -499,9 +502,10 @@ impl SafetyFilter {
         // Collect rows first: the plan borrows `self` immutably.
         let mut rows: Vec<(Vec<f64>, f64)> = Vec::with_capacity(last + 1);
         for node in 0..=last {
-            let Some(h) =
-                self.always
-                    .value_grad(plan.state(node), plan.node_time(node), &mut self.grad)
+            let (from, to) = (plan.node_time(node.saturating_sub(1)), plan.node_time(node));
+            let Some(h) = self
+                .always
+                .value_grad_during(plan.state(node), from, to, &mut self.grad)
             else {
                 continue;
             };

@@ -391,11 +391,14 @@ impl MpcBackup {
         let margin_g = margin(always.literal_count(), self.settings.kappa);
         for part in always.parts() {
             for k in 1..=k_stages {
-                let (tk, tprev) = (t + k as f64 * dt, t + (k - 1) as f64 * dt);
-                if !part.is_active(tk) {
+                // Node k carries the part when its window meets the stage [t_{k−1}, t_k].
+                let stage = |k: usize| (t + k.saturating_sub(1) as f64 * dt, t + k as f64 * dt);
+                let (lo, hi) = stage(k);
+                if !part.overlaps(lo, hi) {
                     continue;
                 }
-                let chained = part.is_active(tprev);
+                let (plo, phi) = stage(k - 1);
+                let chained = part.overlaps(plo, phi);
                 for mu in part.formula.literals() {
                     let now = PredicateTerm {
                         predicate: mu,
