@@ -109,7 +109,7 @@ impl AlwaysSet {
         let mut acc = SmoothMin::new(self.kappa);
         for part in self.parts.iter().filter(|p| p.overlaps(t0, t1)) {
             for mu in part.formula.literals() {
-                let h = mu.value_grad(x, &mut self.scratch);
+                let h = mu.smooth_value_grad(x, self.kappa, &mut self.scratch);
                 acc.push(h, &self.scratch, grad);
             }
         }

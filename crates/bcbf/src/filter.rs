@@ -347,6 +347,11 @@ impl SafetyFilter {
         &self.mpcs
     }
 
+    /// The filter QP of the last step, with its rows (21a), (21b).
+    pub fn qp(&self) -> &FilterQp {
+        &self.qp
+    }
+
     /// The braking backup's last plan.
     pub fn brake_plan(&self) -> &BackupPlan {
         self.brake.plan()

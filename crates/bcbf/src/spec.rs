@@ -302,6 +302,62 @@ impl Predicate {
         s * v
     }
 
+    /// The value used for control, with its gradient into `grad`: `h_μ` itself for balls and
+    /// half-planes; for a box, a smooth under-approximation of its min (inside) or max (outside) over
+    /// its `2d` faces, `−(1/κ) ln Σ exp(−κ pieceₚ)` or `(1/κ) ln Σ exp(κ pieceₚ) − ln(2d)/κ`. It is
+    /// never above `h_μ` and at most [`Predicate::smoothing_margin`] below it, and its gradient is
+    /// continuous, so filter rows do not jump between faces.
+    pub fn smooth_value_grad(&self, x: &[f64], kappa: f64, grad: &mut [f64]) -> f64 {
+        let Shape::Box { lower, upper } = &self.shape else {
+            return self.value_grad(x, grad);
+        };
+        grad.iter_mut().for_each(|g| *g = 0.0);
+        // Faces v_p = qₖ − lowerₖ and upperₖ − qₖ; h_inside = min_p v_p, h_outside = max_p (−v_p).
+        // With L = (1/κ) ln Σ exp(−κ v_p): inside −L ≤ min, outside L − ln(2d)/κ ≤ max.
+        let face = |k: usize, i: usize, hi: bool| {
+            if hi {
+                (upper[k] - x[i], -1.0)
+            } else {
+                (x[i] - lower[k], 1.0)
+            }
+        };
+        let faces = || {
+            self.indices
+                .iter()
+                .enumerate()
+                .flat_map(move |(k, &i)| [(i, face(k, i, false)), (i, face(k, i, true))])
+        };
+        let c = faces()
+            .map(|(_, (v, _))| -kappa * v)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let mut sum = 0.0;
+        for (i, (v, dv)) in faces() {
+            let w = (-kappa * v - c).exp();
+            sum += w;
+            grad[i] += w * dv;
+        }
+        let l = (c + sum.ln()) / kappa;
+        match self.side {
+            Side::Inside => {
+                grad.iter_mut().for_each(|g| *g /= sum);
+                -l
+            }
+            Side::Outside => {
+                grad.iter_mut().for_each(|g| *g /= -sum);
+                l - self.smoothing_margin(kappa)
+            }
+        }
+    }
+
+    /// How far [`Predicate::smooth_value_grad`] may lie below `h_μ`: `ln(2d)/κ` for a box over `d`
+    /// components, 0 for other shapes.
+    pub fn smoothing_margin(&self, kappa: f64) -> f64 {
+        match self.shape {
+            Shape::Box { .. } => ((2 * self.indices.len()) as f64).ln() / kappa,
+            _ => 0.0,
+        }
+    }
+
     /// The inside value `h_inside(q)`; with `grad`, adds its gradient into `grad`.
     fn inside_value(&self, x: &[f64], grad: Option<&mut [f64]>) -> f64 {
         let idx = &self.indices;
@@ -449,11 +505,11 @@ impl StateFormula {
                 grad.iter_mut().for_each(|g| *g = 0.0);
                 f64::INFINITY
             }
-            1 => self.literals[0].value_grad(x, grad),
+            1 => self.literals[0].smooth_value_grad(x, kappa, grad),
             _ => {
                 let mut acc = SmoothMin::new(kappa);
                 for p in &self.literals {
-                    let h = p.value_grad(x, scratch);
+                    let h = p.smooth_value_grad(x, kappa, scratch);
                     acc.push(h, scratch, grad);
                 }
                 acc.finish(grad)

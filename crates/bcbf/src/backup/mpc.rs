@@ -384,7 +384,8 @@ impl MpcBackup {
                 node: node(k_stages),
                 linearize_at: lin.state(k_stages),
             };
-            prog.predicate_constraint(&[term], Affine::constant(-margin_f));
+            let m = margin_f + mu.smoothing_margin(self.settings.kappa);
+            prog.predicate_constraint(&[term], Affine::constant(-m));
         }
         // Always parts along the horizon in discrete CBF form (19b), DESIGN §2–3.
         let rho = (1.0 - self.settings.gamma_always * dt).max(0.0);
@@ -417,11 +418,15 @@ impl MpcBackup {
                         if !(relax && ConicProgram::has_linearized_term(&terms)) {
                             prog.predicate_constraint(
                                 &terms,
-                                Affine::constant(-margin_g * (1.0 - rho)),
+                                Affine::constant(
+                                    -(margin_g + mu.smoothing_margin(self.settings.kappa))
+                                        * (1.0 - rho),
+                                ),
                             );
                         }
                     } else if !(relax && ConicProgram::has_linearized_term(&[now])) {
-                        prog.predicate_constraint(&[now], Affine::constant(-margin_g));
+                        let m = margin_g + mu.smoothing_margin(self.settings.kappa);
+                        prog.predicate_constraint(&[now], Affine::constant(-m));
                     }
                 }
             }
