@@ -188,7 +188,7 @@ fn bad_inputs_exit_2_with_a_message_naming_the_field() {
         (
             "horizon = 2.0",
             "horizon = 4.0",
-            &["T = 4", "a − t₀ ≤ T ≤ b − t₀"],
+            &["controller.horizon = 4", "a − t₀ ≤ T ≤ b − t₀", "task.1"],
         ),
         (
             "op = \"always\"",
