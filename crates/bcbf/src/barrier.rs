@@ -106,14 +106,41 @@ impl AlwaysSet {
         t1: f64,
         grad: &mut [f64],
     ) -> Option<f64> {
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let h = self.value_grad_with(x, t0, t1, grad, &mut scratch);
+        self.scratch = scratch;
+        h
+    }
+
+    /// As [`AlwaysSet::value_grad_during`], with caller-provided scratch of the state's length.
+    pub fn value_grad_with(
+        &self,
+        x: &[f64],
+        t0: f64,
+        t1: f64,
+        grad: &mut [f64],
+        scratch: &mut [f64],
+    ) -> Option<f64> {
         let mut acc = SmoothMin::new(self.kappa);
         for part in self.parts.iter().filter(|p| p.overlaps(t0, t1)) {
             for mu in part.formula.literals() {
-                let h = mu.smooth_value_grad(x, self.kappa, &mut self.scratch);
-                acc.push(h, &self.scratch, grad);
+                let h = mu.smooth_value_grad(x, self.kappa, scratch);
+                acc.push(h, scratch, grad);
             }
         }
         (acc.count() > 0).then(|| acc.finish(grad))
+    }
+
+    /// Indices (into [`AlwaysSet::parts`]) of the parts whose window meets `[t0, t1]`, into `out`.
+    pub fn active_over(&self, t0: f64, t1: f64, out: &mut Vec<usize>) {
+        out.clear();
+        out.extend(
+            self.parts
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| p.overlaps(t0, t1))
+                .map(|(j, _)| j),
+        );
     }
 
     /// The class-K function `α(h) = γ_G h`.

@@ -253,7 +253,6 @@ pub struct SafetyFilter {
     g: DMatrix<f64>,
     grad: Vec<f64>,
     w: Vec<f64>,
-    fcl: Vec<f64>,
     row: Vec<f64>,
     scratch: Vec<f64>,
 }
@@ -321,7 +320,6 @@ impl SafetyFilter {
             g: DMatrix::zeros(n, m),
             grad: vec![0.0; n],
             w: vec![0.0; n],
-            fcl: vec![0.0; n],
             row: vec![0.0; m],
             scratch: vec![0.0; n],
         })
@@ -408,7 +406,7 @@ impl SafetyFilter {
             .mpcs
             .iter()
             .any(|b| b.plan().is_some() && self.is_running(b, t));
-        if !any_plan
+        if (!any_plan || self.settings.brake_always)
             && self
                 .always
                 .any_active_within(t, t + self.settings.brake_horizon)
@@ -427,12 +425,12 @@ impl SafetyFilter {
             if !self.is_running(&self.mpcs[k], t) || self.mpcs[k].plan().is_none() {
                 continue;
             }
-            let h = self.eventually_row(plant, k, t, &mut report.events);
+            let h = self.eventually_row(k, t, &mut report.events);
             report.terminal_h.push((self.mpcs[k].part, h));
-            self.always_rows(k, &mut report.events);
+            self.always_rows(k, t, &mut report.events);
         }
         if report.brake {
-            self.always_rows(usize::MAX, &mut report.events);
+            self.always_rows(usize::MAX, t, &mut report.events);
         }
         report.rows = self.qp.rows();
         report.qp = self.qp.solve(u_ref, &self.bounds, u);
@@ -456,13 +454,7 @@ impl SafetyFilter {
     }
 
     /// Adds (21a) for backup `k`; returns `h_ψ(x_K)`.
-    fn eventually_row<P: Plant + ?Sized>(
-        &mut self,
-        plant: &P,
-        k: usize,
-        t: f64,
-        events: &mut FallbackCounts,
-    ) -> f64 {
+    fn eventually_row(&mut self, k: usize, t: f64, events: &mut FallbackCounts) -> f64 {
         let backup = &self.mpcs[k];
         let plan = backup.plan().expect("checked by the caller");
         let x_k = plan.terminal();
@@ -484,8 +476,8 @@ impl SafetyFilter {
         }
         let mut rhs = -self.settings.gamma_eventually * h - dot(&self.w, &self.f);
         if backup.schedule.epsilon_contracting(t) {
-            plant.vector_field(x_k, plan.terminal_input(), &mut self.fcl);
-            rhs += dot(&self.grad, &self.fcl);
+            // ε ∂x_K/∂t of the contracting horizon, −D_K/K (12); −f_cl(x_K) for a constant plan.
+            rhs += dot(&self.grad, plan.stage_sensitivity(plan.stages())) / plan.stages() as f64;
         }
         let part = backup.part;
         self.push_row(rhs, RowKind::Eventually(part), events);
@@ -493,19 +485,20 @@ impl SafetyFilter {
     }
 
     /// Adds (21b) along backup `k` (`usize::MAX` for the braking backup).
-    fn always_rows(&mut self, k: usize, events: &mut FallbackCounts) {
-        let (plan, part) = if k == usize::MAX {
-            (self.brake.plan(), None)
+    fn always_rows(&mut self, k: usize, t: f64, events: &mut FallbackCounts) {
+        let (plan, part, contracting) = if k == usize::MAX {
+            (self.brake.plan(), None, false)
         } else {
             let b = &self.mpcs[k];
-            (b.plan().expect("checked by the caller"), Some(b.part))
+            let plan = b.plan().expect("checked by the caller");
+            (plan, Some(b.part), b.schedule.epsilon_contracting(t))
         };
         let last = match self.settings.always_rows {
             AlwaysRows::AllStages => plan.stages(),
             AlwaysRows::StageZero => 0,
         };
         // Collect rows first: the plan borrows `self` immutably.
-        let mut rows: Vec<(Vec<f64>, f64)> = Vec::with_capacity(last + 1);
+        let mut rows: Vec<(usize, Vec<f64>, f64)> = Vec::with_capacity(last + 1);
         for node in 0..=last {
             let (from, to) = (plan.node_time(node.saturating_sub(1)), plan.node_time(node));
             let Some(h) = self
@@ -518,10 +511,14 @@ impl SafetyFilter {
             for (j, w) in self.w.iter_mut().enumerate() {
                 *w = (0..self.grad.len()).map(|i| s[(i, j)] * self.grad[i]).sum();
             }
-            let rhs = -self.always.alpha(h) - dot(&self.w, &self.f);
-            rows.push((self.w.clone(), rhs));
+            let mut rhs = -self.always.alpha(h) - dot(&self.w, &self.f);
+            if contracting {
+                // Node k moves with the contracting horizon too: dx_k/dt = S_k ẋ − D_k/K.
+                rhs += dot(&self.grad, plan.stage_sensitivity(node)) / plan.stages() as f64;
+            }
+            rows.push((node, self.w.clone(), rhs));
         }
-        for (node, (w, rhs)) in rows.into_iter().enumerate() {
+        for (node, w, rhs) in rows {
             self.w.copy_from_slice(&w);
             self.push_row(rhs, RowKind::Always { part, node }, events);
         }

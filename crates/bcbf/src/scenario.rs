@@ -262,6 +262,8 @@ pub struct ControllerFile {
     pub brake_horizon: f64,
     /// Braking backup stages.
     pub brake_stages: usize,
+    /// Braking backup rows at every step.
+    pub brake_always: bool,
 }
 
 impl Default for ControllerFile {
@@ -283,6 +285,7 @@ impl Default for ControllerFile {
             scp_tolerance: s.scp_tolerance,
             brake_horizon: s.brake_horizon,
             brake_stages: s.brake_stages,
+            brake_always: s.brake_always,
         }
     }
 }
@@ -609,6 +612,7 @@ fn settings_from(
         scp_tolerance: c.scp_tolerance,
         brake_horizon: c.brake_horizon,
         brake_stages: c.brake_stages,
+        brake_always: c.brake_always,
         substeps: file.sim.substeps,
     };
     settings.validate(m)?;

@@ -57,6 +57,35 @@ pub fn rollout_open_loop<P: Plant + ?Sized>(
     }
 }
 
+/// The sensitivity of the nodes to the stage length, `D_k = ∂x_k/∂Δ` (row-major, `(K + 1) · n`), of
+/// an open-loop plan whose `K` stages all last `Δ`: `D_0 = 0`, `D_{k+1} = A_k D_k + f(x_{k+1}) +
+/// g(x_{k+1}) π_k` (the derivative of a step's end state in its length is the vector field there,
+/// exact for an exact discretization). When the horizon contracts as `Δ = (b − t)/K`, node `k` moves
+/// as `dx_k/dt = S_k ẋ − D_k / K`.
+pub fn stage_length_sensitivity<P: Plant + ?Sized>(
+    plant: &P,
+    states: &[f64],
+    inputs: &[f64],
+    dt: f64,
+    out: &mut [f64],
+    work: &mut RolloutWork,
+) {
+    let (n, m) = (plant.state_dim(), plant.input_dim());
+    let stages = inputs.len() / m;
+    debug_assert_eq!(out.len(), (stages + 1) * n);
+    out[..n].iter_mut().for_each(|d| *d = 0.0);
+    for k in 0..stages {
+        let (xk, uk) = (&states[k * n..(k + 1) * n], &inputs[k * m..(k + 1) * m]);
+        plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        let (done, next) = out.split_at_mut((k + 1) * n);
+        let (dk, dnext) = (&done[k * n..], &mut next[..n]);
+        plant.vector_field(&states[(k + 1) * n..(k + 2) * n], uk, dnext);
+        for (i, d) in dnext.iter_mut().enumerate() {
+            *d += (0..n).map(|j| work.a[(i, j)] * dk[j]).sum::<f64>();
+        }
+    }
+}
+
 /// Rolls the plant out from `x0` under the feedback policy `policy(x, u, ∂π/∂x)` for `stages` stages,
 /// writing states, the inputs used and the closed-loop sensitivities.
 #[allow(clippy::too_many_arguments)]

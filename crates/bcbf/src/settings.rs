@@ -116,6 +116,9 @@ pub struct Settings {
     pub brake_horizon: f64,
     /// Stages of the braking safety backup (default 20).
     pub brake_stages: usize,
+    /// Keep the braking backup's rows at every step, not only when no Eventually backup has a plan
+    /// (default false).
+    pub brake_always: bool,
     /// Plant integration substeps per control period, also the monitor's sampling (default 10).
     pub substeps: usize,
 }
@@ -139,6 +142,7 @@ impl Settings {
             scp_tolerance: 1e-4,
             brake_horizon: 2.0,
             brake_stages: 20,
+            brake_always: false,
             substeps: 10,
         }
     }

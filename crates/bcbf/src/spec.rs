@@ -219,6 +219,13 @@ impl Predicate {
 
     fn validate(&self) -> Result<(), SpecError> {
         let d = self.components.len();
+        if d == 0 {
+            return Err(SpecError::Range {
+                what: "number of predicate components".into(),
+                must: "at least 1",
+                value: 0.0,
+            });
+        }
         let dim = |what, v: &Vec<f64>| {
             if v.len() == d {
                 Ok(())

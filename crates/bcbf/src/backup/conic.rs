@@ -107,6 +107,21 @@ impl PredicateTerm<'_> {
     }
 }
 
+/// The linear model `value + grad · (x − x̄)` of a function at a node (just `value` at a fixed node,
+/// where `value` must be the function at the fixed state).
+pub fn linear_model(value: f64, grad: &[f64], node: NodeState<'_>, xbar: &[f64]) -> Affine {
+    let mut out = Affine::constant(value);
+    if let NodeState::Variables(_) = node {
+        for (i, &g) in grad.iter().enumerate() {
+            if g != 0.0 {
+                out.add_scaled(&node.component(i), g);
+                out.constant -= g * xbar[i];
+            }
+        }
+    }
+    out
+}
+
 /// Rows of a conic program, grouped by cone, and the quadratic objective.
 #[derive(Debug, Default)]
 pub struct ConicProgram {
@@ -172,6 +187,45 @@ impl ConicProgram {
     /// `e ≥ 0`.
     pub fn non_negative(&mut self, e: Affine) {
         self.ineq.push(e);
+    }
+
+    /// Adds a variable with linear cost `c` and returns its index.
+    pub fn add_variable(&mut self, c: f64) -> usize {
+        self.n += 1;
+        self.q.push(c);
+        self.p_diag.push(0.0);
+        self.n - 1
+    }
+
+    /// `e + σ ≥ 0` with a new slack `σ ≥ 0` costing `weight · σ`; returns the slack's index.
+    pub fn soft_non_negative(&mut self, mut e: Affine, weight: f64) -> usize {
+        let slack = self.add_variable(weight);
+        e.terms.push((slack, 1.0));
+        self.non_negative(Affine {
+            terms: vec![(slack, 1.0)],
+            constant: 0.0,
+        });
+        self.non_negative(e);
+        slack
+    }
+
+    /// `Σ terms + rest + σ ≥ 0` with a new slack `σ ≥ 0` that costs `weight · σ`; returns the slack's
+    /// index. An exact (L1) penalty: with a weight above the constraint's multiplier the slack is
+    /// zero whenever the hard constraint is feasible.
+    pub fn soft_predicate_constraint(
+        &mut self,
+        terms: &[PredicateTerm<'_>],
+        mut rest: Affine,
+        weight: f64,
+    ) -> usize {
+        let slack = self.add_variable(weight);
+        rest.terms.push((slack, 1.0));
+        self.non_negative(Affine {
+            terms: vec![(slack, 1.0)],
+            constant: 0.0,
+        });
+        self.predicate_constraint(terms, rest);
+        slack
     }
 
     /// Whether any term of a constraint would be linearized (a convex term at a variable node).

@@ -12,7 +12,7 @@ pub use brake::BrakeBackup;
 pub use mpc::{MpcBackup, MpcStatus};
 
 use crate::dynamics::Plant;
-use crate::sensitivity::{rollout_open_loop, RolloutWork};
+use crate::sensitivity::{rollout_open_loop, stage_length_sensitivity, RolloutWork};
 use nalgebra::DMatrix;
 
 /// A backup trajectory with its inputs and sensitivities.
@@ -28,6 +28,8 @@ pub struct BackupPlan {
     pub inputs: Vec<f64>,
     /// `S_0..S_K`.
     pub sensitivities: Vec<DMatrix<f64>>,
+    /// `D_k = ∂x_k/∂Δ`, row-major (zero for a feedback plan of fixed horizon).
+    pub stage_sensitivities: Vec<f64>,
     n: usize,
     m: usize,
 }
@@ -41,6 +43,7 @@ impl BackupPlan {
             states: vec![0.0; (stages + 1) * n],
             inputs: vec![0.0; stages * m],
             sensitivities: vec![DMatrix::zeros(n, n); stages + 1],
+            stage_sensitivities: vec![0.0; (stages + 1) * n],
             n,
             m,
         }
@@ -54,6 +57,11 @@ impl BackupPlan {
     /// State `x_k`.
     pub fn state(&self, k: usize) -> &[f64] {
         &self.states[k * self.n..(k + 1) * self.n]
+    }
+
+    /// `D_k = ∂x_k/∂Δ`.
+    pub fn stage_sensitivity(&self, k: usize) -> &[f64] {
+        &self.stage_sensitivities[k * self.n..(k + 1) * self.n]
     }
 
     /// Input `π_k`.
@@ -87,6 +95,19 @@ impl BackupPlan {
         self.input(k)
     }
 
+    /// Copies another plan of the same size into this one, reusing the buffers.
+    pub fn copy_from(&mut self, other: &BackupPlan) {
+        self.start_time = other.start_time;
+        self.stage_dt = other.stage_dt;
+        self.states.copy_from_slice(&other.states);
+        self.stage_sensitivities
+            .copy_from_slice(&other.stage_sensitivities);
+        self.inputs.copy_from_slice(&other.inputs);
+        for (s, o) in self.sensitivities.iter_mut().zip(&other.sensitivities) {
+            s.copy_from(o);
+        }
+    }
+
     /// Re-rolls the plan's inputs from `x0` with stage length `dt`, refreshing states and sensitivities.
     pub fn rollout<P: Plant + ?Sized>(
         &mut self,
@@ -103,6 +124,14 @@ impl BackupPlan {
             dt,
             &mut self.states,
             &mut self.sensitivities,
+            work,
+        );
+        stage_length_sensitivity(
+            plant,
+            &self.states,
+            &self.inputs,
+            dt,
+            &mut self.stage_sensitivities,
             work,
         );
     }

@@ -23,18 +23,33 @@
 //! The number of stages `K` is fixed and the stage length is `Δ = H(t)/K`, which keeps the problem's
 //! structure fixed as the horizon contracts.
 
-use super::conic::{quiet_settings, Affine, ConicProgram, NodeState, PredicateTerm};
+use super::conic::{linear_model, quiet_settings, Affine, ConicProgram, NodeState, PredicateTerm};
 use super::{BackupPlan, Schedule};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::sensitivity::RolloutWork;
 use crate::settings::{InputBounds, Settings};
-use crate::spec::StateFormula;
+use crate::spec::{Predicate, Shape, StateFormula};
 use nalgebra::DMatrix;
 
 /// Weight of the small quadratic regularization on inputs and epigraph variables, which makes the
 /// optimal plan unique and keeps successive plans from jumping between equal-cost solutions.
 const REGULARIZATION: f64 = 1e-4;
+
+/// Penalty per unit of slack on a linearized Always constraint (an exact L1 penalty: far above the
+/// robustness weights, so slacks are zero whenever the linearized constraints can be met).
+const SLACK_WEIGHT: f64 = 1e4;
+
+/// Largest slack for which an iterate counts as satisfying its Always constraints.
+const SLACK_TOLERANCE: f64 = 1e-7;
+
+/// What a run of sequential convex iterations achieved.
+#[derive(Debug, Clone, Copy)]
+struct ScpOutcome {
+    solves: usize,
+    feasible: bool,
+    converged: bool,
+}
 
 /// Horizons shorter than this are treated as expired.
 const MIN_HORIZON: f64 = 1e-6;
@@ -96,6 +111,12 @@ pub struct MpcBackup {
     plan: BackupPlan,
     iterate: BackupPlan,
     candidate: BackupPlan,
+    shifted: BackupPlan,
+    slacks: Vec<usize>,
+    set: Vec<usize>,
+    prev_set: Vec<usize>,
+    grad: Vec<f64>,
+    scratch: Vec<f64>,
     has_plan: bool,
     work: RolloutWork,
     a: DMatrix<f64>,
@@ -123,6 +144,12 @@ impl MpcBackup {
             plan: BackupPlan::new(n, m, k),
             iterate: BackupPlan::new(n, m, k),
             candidate: BackupPlan::new(n, m, k),
+            shifted: BackupPlan::new(n, m, k),
+            slacks: Vec::new(),
+            set: Vec::new(),
+            prev_set: Vec::new(),
+            grad: vec![0.0; n],
+            scratch: vec![0.0; n],
             has_plan: false,
             work: RolloutWork::new(n, m),
             a: DMatrix::zeros(n, n),
@@ -162,42 +189,42 @@ impl MpcBackup {
         }
         let dt = horizon / self.settings.stages as f64;
         let warm = self.has_plan;
-        self.initial_guess(plant, x, t, dt, bounds, warm);
-        let (mut solved, mut converged) = self.iterate_scp(plant, x, t, dt, always, bounds, !warm);
-        if solved == 0 && warm {
-            // The warm start's linearization may cut off every plan: retry from a cold start, keeping
-            // the shifted previous plan aside as the fallback.
+        if warm {
+            self.shifted
+                .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
+            self.iterate.copy_from(&self.shifted);
+        } else {
+            self.cold_guess(plant, x, t, dt, bounds);
+        }
+        let mut outcome = self.iterate_scp(plant, x, t, dt, always, bounds);
+        if !outcome.feasible && warm {
+            // The warm start may have led the iterations astray: retry from a cold start, keeping
+            // the shifted previous plan as the fallback.
+            self.cold_guess(plant, x, t, dt, bounds);
+            outcome = self.iterate_scp(plant, x, t, dt, always, bounds);
+        }
+        if outcome.feasible {
             std::mem::swap(&mut self.plan, &mut self.iterate);
-            self.initial_guess(plant, x, t, dt, bounds, false);
-            (solved, converged) = self.iterate_scp(plant, x, t, dt, always, bounds, true);
-            if solved == 0 {
-                std::mem::swap(&mut self.plan, &mut self.iterate);
-            }
+            self.has_plan = true;
+            let iterations = outcome.solves;
+            return if outcome.converged {
+                MpcStatus::Solved { iterations }
+            } else {
+                MpcStatus::NotConverged { iterations }
+            };
         }
-        let had_plan = self.has_plan;
-        std::mem::swap(&mut self.plan, &mut self.iterate);
-        match (solved, converged, had_plan) {
-            (0, _, true) => MpcStatus::ShiftedPrevious, // the plan is the shifted previous one
-            (0, _, false) => {
-                self.has_plan = false;
-                MpcStatus::Infeasible
-            }
-            (it, true, _) => {
-                self.has_plan = true;
-                MpcStatus::Solved { iterations: it }
-            }
-            (it, false, _) => {
-                self.has_plan = true;
-                MpcStatus::NotConverged { iterations: it }
-            }
+        if warm {
+            std::mem::swap(&mut self.plan, &mut self.shifted);
+            return MpcStatus::ShiftedPrevious;
         }
+        self.has_plan = false;
+        MpcStatus::Infeasible
     }
 
-    /// Sequential convex iterations from `self.iterate`; returns (solves that succeeded, converged).
-    /// A cold start first solves with the linearized (convex-predicate) Always constraints left out,
-    /// so that a far-away initial guess does not cut off the target; that relaxed solve only gives
-    /// the next linearization point and never counts as a plan.
-    #[allow(clippy::too_many_arguments)]
+    /// Sequential convex iterations from `self.iterate`, which ends as the last iterate. Linearized
+    /// Always constraints carry penalized slacks, so a subproblem is infeasible only when the hard
+    /// constraints (dynamics, bounds, terminal reach) are; an iterate counts as feasible when its
+    /// slacks vanish, and then (convex–concave procedure) it satisfies the true constraints.
     fn iterate_scp<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
@@ -206,17 +233,17 @@ impl MpcBackup {
         dt: f64,
         always: &AlwaysSet,
         bounds: &InputBounds,
-        cold: bool,
-    ) -> (usize, bool) {
-        if cold && self.convex_step(plant, x, t, dt, always, bounds, true) {
-            std::mem::swap(&mut self.iterate, &mut self.candidate);
-        }
-        let mut solved = 0;
+    ) -> ScpOutcome {
+        let mut outcome = ScpOutcome {
+            solves: 0,
+            feasible: false,
+            converged: false,
+        };
         for _ in 0..self.settings.scp_iterations {
-            if !self.convex_step(plant, x, t, dt, always, bounds, false) {
-                return (solved, false);
-            }
-            solved += 1;
+            let Some(slack) = self.convex_step(plant, x, t, dt, always, bounds) else {
+                break;
+            };
+            outcome.solves += 1;
             let moved = self
                 .candidate
                 .inputs
@@ -224,40 +251,36 @@ impl MpcBackup {
                 .zip(&self.iterate.inputs)
                 .fold(0.0_f64, |acc, (a, b)| acc.max((a - b).abs()));
             std::mem::swap(&mut self.iterate, &mut self.candidate);
+            outcome.feasible = slack <= SLACK_TOLERANCE;
             if moved < self.settings.scp_tolerance {
-                return (solved, true);
+                outcome.converged = outcome.feasible;
+                break;
             }
         }
-        (solved, false)
+        outcome
     }
 
-    /// The SCP's first linearization point: the previous plan shifted, or inputs at the centre of
-    /// the input box clamped to zero where zero is admissible.
-    fn initial_guess<P: Plant + ?Sized>(
+    /// The cold start's linearization point: inputs at zero where zero is admissible (else the
+    /// nearest bound), rolled out from `x`.
+    fn cold_guess<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
         x: &[f64],
         t: f64,
         dt: f64,
         bounds: &InputBounds,
-        warm: bool,
     ) {
-        if warm {
-            self.iterate
-                .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
-        } else {
-            let m = bounds.lower.len();
-            for (k, u) in self.iterate.inputs.iter_mut().enumerate() {
-                let j = k % m;
-                *u = 0.0_f64.clamp(bounds.lower[j], bounds.upper[j]);
-            }
-            self.iterate.start_time = t;
-            self.iterate.rollout(plant, x, dt, &mut self.work);
+        let m = bounds.lower.len();
+        for (k, u) in self.iterate.inputs.iter_mut().enumerate() {
+            let j = k % m;
+            *u = 0.0_f64.clamp(bounds.lower[j], bounds.upper[j]);
         }
+        self.iterate.start_time = t;
+        self.iterate.rollout(plant, x, dt, &mut self.work);
     }
 
-    /// One convex subproblem around `self.iterate`; on success the new iterate is in `self.candidate`.
-    #[allow(clippy::too_many_arguments)]
+    /// One convex subproblem around `self.iterate`; on success the new iterate is in
+    /// `self.candidate` and the largest slack is returned.
     fn convex_step<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
@@ -266,12 +289,11 @@ impl MpcBackup {
         dt: f64,
         always: &AlwaysSet,
         bounds: &InputBounds,
-        relax: bool,
-    ) -> bool {
-        self.build(plant, x, t, dt, always, bounds, relax);
+    ) -> Option<f64> {
+        self.build(plant, x, t, dt, always, bounds);
         let sol = self.program.solve(quiet_settings());
         if !sol.is_solved() || sol.z.iter().any(|v| !v.is_finite()) {
-            return false;
+            return None;
         }
         let km = self.iterate.inputs.len();
         self.candidate.inputs.copy_from_slice(&sol.z[..km]);
@@ -281,12 +303,10 @@ impl MpcBackup {
         }
         self.candidate.start_time = t;
         self.candidate.rollout(plant, x, dt, &mut self.work);
-        true
+        Some(self.slacks.iter().map(|&i| sol.z[i]).fold(0.0, f64::max))
     }
 
-    /// Builds the convex subproblem around `self.iterate`; `relax` leaves out Always constraints
-    /// that would be linearized.
-    #[allow(clippy::too_many_arguments)]
+    /// Builds the convex subproblem around `self.iterate`.
     fn build<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
@@ -295,7 +315,6 @@ impl MpcBackup {
         dt: f64,
         always: &AlwaysSet,
         bounds: &InputBounds,
-        relax: bool,
     ) {
         let (n, m, k_stages) = (plant.state_dim(), plant.input_dim(), self.settings.stages);
         let off_x = k_stages * m;
@@ -304,6 +323,8 @@ impl MpcBackup {
         let lin = &self.iterate;
         let prog = &mut self.program;
         prog.reset(n_var, n);
+        self.slacks.clear();
+        let slacks = &mut self.slacks;
         let node = |k: usize| {
             if k == 0 {
                 NodeState::Fixed(x)
@@ -361,7 +382,6 @@ impl MpcBackup {
         }
         // Robustness epigraph s_k ≤ h_μ(x_k) and the terminal reach constraint (17e).
         let literals = self.target.literals();
-        let margin_f = margin(literals.len(), self.settings.kappa);
         for k in 1..=k_stages {
             for mu in literals {
                 let term = PredicateTerm {
@@ -377,68 +397,116 @@ impl MpcBackup {
                 prog.predicate_constraint(&[term], rest);
             }
         }
-        for mu in literals {
-            let term = PredicateTerm {
-                predicate: mu,
-                coef: 1.0,
-                node: node(k_stages),
-                linearize_at: lin.state(k_stages),
-            };
-            let m = margin_f + mu.smoothing_margin(self.settings.kappa);
-            prog.predicate_constraint(&[term], Affine::constant(-m));
+        let kappa = self.settings.kappa;
+        let (grad, scratch) = (&mut self.grad, &mut self.scratch);
+        match exact_literal(literals) {
+            // (17e) exactly: one ball or half-plane, whose smooth value is its value.
+            Some(mu) => {
+                let term = PredicateTerm {
+                    predicate: mu,
+                    coef: 1.0,
+                    node: node(k_stages),
+                    linearize_at: lin.state(k_stages),
+                };
+                prog.predicate_constraint(&[term], Affine::constant(0.0));
+            }
+            // (17e) on the smooth value the filter uses, linearized (hard).
+            None => {
+                let xb = lin.state(k_stages);
+                let h = self.target.smooth_value(xb, kappa, grad, scratch);
+                prog.non_negative(linear_model(h, grad, node(k_stages), xb));
+            }
         }
-        // Always parts along the horizon in discrete CBF form (19b), DESIGN §2–3.
+        // Always parts along the horizon in discrete CBF form (19b), DESIGN §2–3, on the same h_G
+        // the filter uses. Node k carries the parts whose window meets the stage [t_{k−1}, t_k]; the
+        // chain compares node k with node k−1 only when both carry the same parts, and a node whose
+        // set changed must be inside (h_G ≥ 0).
         let rho = (1.0 - self.settings.gamma_always * dt).max(0.0);
-        let margin_g = margin(always.literal_count(), self.settings.kappa);
-        for part in always.parts() {
-            for k in 1..=k_stages {
-                // Node k carries the part when its window meets the stage [t_{k−1}, t_k].
-                let stage = |k: usize| (t + k.saturating_sub(1) as f64 * dt, t + k as f64 * dt);
-                let (lo, hi) = stage(k);
-                if !part.overlaps(lo, hi) {
-                    continue;
-                }
-                let (plo, phi) = stage(k - 1);
-                let chained = part.overlaps(plo, phi);
-                for mu in part.formula.literals() {
-                    let now = PredicateTerm {
-                        predicate: mu,
-                        coef: 1.0,
-                        node: node(k),
-                        linearize_at: lin.state(k),
-                    };
-                    if chained {
-                        let before = PredicateTerm {
+        let stage = |k: usize| (t + k.saturating_sub(1) as f64 * dt, t + k as f64 * dt);
+        let (prev_set, set) = (&mut self.prev_set, &mut self.set);
+        let (lo, hi) = stage(0);
+        always.active_over(lo, hi, prev_set);
+        for k in 1..=k_stages {
+            let (lo, hi) = stage(k);
+            always.active_over(lo, hi, set);
+            if !set.is_empty() {
+                let chained = *set == *prev_set;
+                let single = single_exact_literal(always, set);
+                match single {
+                    Some(mu) => {
+                        // One ball or half-plane: exact concave part, linearized convex part.
+                        let now = PredicateTerm {
                             predicate: mu,
-                            coef: -rho,
-                            node: node(k - 1),
-                            linearize_at: lin.state(k - 1),
+                            coef: 1.0,
+                            node: node(k),
+                            linearize_at: lin.state(k),
                         };
-                        let terms = [now, before];
-                        if !(relax && ConicProgram::has_linearized_term(&terms)) {
-                            prog.predicate_constraint(
-                                &terms,
-                                Affine::constant(
-                                    -(margin_g + mu.smoothing_margin(self.settings.kappa))
-                                        * (1.0 - rho),
-                                ),
-                            );
+                        if chained {
+                            let before = PredicateTerm {
+                                predicate: mu,
+                                coef: -rho,
+                                node: node(k - 1),
+                                linearize_at: lin.state(k - 1),
+                            };
+                            constrain(prog, slacks, &[now, before], Affine::constant(0.0));
+                        } else {
+                            constrain(prog, slacks, &[now], Affine::constant(0.0));
                         }
-                    } else if !(relax && ConicProgram::has_linearized_term(&[now])) {
-                        let m = margin_g + mu.smoothing_margin(self.settings.kappa);
-                        prog.predicate_constraint(&[now], Affine::constant(-m));
+                    }
+                    None => {
+                        // Several predicates or a box: the smooth h_G, linearized, softened.
+                        let xk = lin.state(k);
+                        let h = always
+                            .value_grad_with(xk, lo, hi, grad, scratch)
+                            .expect("set is not empty");
+                        let mut e = linear_model(h, grad, node(k), xk);
+                        if chained {
+                            let (plo, phi) = stage(k - 1);
+                            let xp = if k == 1 { x } else { lin.state(k - 1) };
+                            let hp = always
+                                .value_grad_with(xp, plo, phi, grad, scratch)
+                                .expect("same set");
+                            e.add_scaled(&linear_model(hp, grad, node(k - 1), xp), -rho);
+                        }
+                        slacks.push(prog.soft_non_negative(e, SLACK_WEIGHT));
                     }
                 }
             }
+            std::mem::swap(prev_set, set);
         }
     }
 }
 
-/// `ln(L)/κ` for `L > 1` conjoined predicates, else 0.
-pub(crate) fn margin(literals: usize, kappa: f64) -> f64 {
-    if literals > 1 {
-        (literals as f64).ln() / kappa
+/// A predicate constraint; one with a linearized (non-convex) term is softened with a penalized slack
+/// recorded in `slacks`, exact ones stay hard.
+fn constrain(
+    prog: &mut ConicProgram,
+    slacks: &mut Vec<usize>,
+    terms: &[PredicateTerm<'_>],
+    rest: Affine,
+) {
+    if ConicProgram::has_linearized_term(terms) {
+        slacks.push(prog.soft_predicate_constraint(terms, rest, SLACK_WEIGHT));
     } else {
-        0.0
+        prog.predicate_constraint(terms, rest);
+    }
+}
+
+/// The target's single predicate when the exact model applies (one ball or half-plane).
+fn exact_literal(literals: &[Predicate]) -> Option<&Predicate> {
+    match literals {
+        [mu] if !matches!(mu.shape(), Shape::Box { .. }) => Some(mu),
+        _ => None,
+    }
+}
+
+/// The single ball or half-plane predicate of the Always parts in `set`, if that is all they hold.
+fn single_exact_literal<'a>(always: &'a AlwaysSet, set: &[usize]) -> Option<&'a Predicate> {
+    let mut literals = set
+        .iter()
+        .flat_map(|&j| always.parts()[j].formula.literals());
+    match (literals.next(), literals.next()) {
+        (Some(mu), None) => exact_literal(std::slice::from_ref(mu)),
+        _ => None,
     }
 }
