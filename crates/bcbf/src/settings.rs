@@ -110,7 +110,7 @@ pub struct Settings {
     pub always_rows: AlwaysRows,
     /// Maximum sequential-convex iterations per backup solve (default 8).
     pub scp_iterations: usize,
-    /// SCP stops when no input of the plan moves more than this (default 1e-4).
+    /// SCP stops when no input of the plan moves more than this (default 1e-3).
     pub scp_tolerance: f64,
     /// Horizon of the braking safety backup in seconds (default 2).
     pub brake_horizon: f64,
@@ -139,7 +139,7 @@ impl Settings {
             lead: 0.2,
             always_rows: AlwaysRows::AllStages,
             scp_iterations: 8,
-            scp_tolerance: 1e-4,
+            scp_tolerance: 1e-3,
             brake_horizon: 2.0,
             brake_stages: 20,
             brake_always: false,
