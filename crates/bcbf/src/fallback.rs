@@ -5,7 +5,8 @@
 //! |---|---|
 //! | `qp_infeasible` | the filter QP is infeasible or its solver fails: apply the first input `π_0` of the most urgent backup (the active Eventually part with the earliest deadline, else the braking backup), clamped to `U` |
 //! | `backup_infeasible` | an MPC backup's convex subproblem is infeasible: keep its previous plan shifted by one step |
-//! | `backup_start_infeasible` | an MPC backup is infeasible and has no previous plan (typically at its first step): the part gets no rows this step; the braking backup protects the Always set if no other Eventually backup has a plan |
+//! | `backup_recovery` | no plan of an MPC backup reaches its target and there is no previous plan to keep (typically from the backup's first step): a recovery plan that keeps the Always constraints and minimizes the terminal violation is used; its row (21a) has `h < 0` and drives the state back towards the set the backup certifies |
+//! | `backup_start_infeasible` | not even a recovery plan exists: the part gets no rows this step; the braking backup protects the Always set if no other Eventually backup has a plan |
 //! | `scp_not_converged` | the sequential convex scheme hit its iteration limit: its last iterate is used, which satisfies the true constraints (see `backup::conic`) |
 //! | `uncontrollable_row` | a filter row has no input authority at this instant (e.g. (21b) at `k = 0` for a position constraint on a double integrator) and is violated: the row is dropped, since no input can satisfy it |
 
@@ -16,7 +17,9 @@ pub struct FallbackCounts {
     pub qp_infeasible: usize,
     /// Backup infeasible; previous plan shifted.
     pub backup_infeasible: usize,
-    /// Backup infeasible with no previous plan.
+    /// Backup unable to reach its target with no previous plan: recovery plan used.
+    pub backup_recovery: usize,
+    /// Backup infeasible with no previous plan and no recovery plan.
     pub backup_start_infeasible: usize,
     /// SCP iteration limit reached.
     pub scp_not_converged: usize,
@@ -26,10 +29,11 @@ pub struct FallbackCounts {
 
 impl FallbackCounts {
     /// `(name, count)` pairs in a fixed order.
-    pub fn entries(&self) -> [(&'static str, usize); 5] {
+    pub fn entries(&self) -> [(&'static str, usize); 6] {
         [
             ("qp_infeasible", self.qp_infeasible),
             ("backup_infeasible", self.backup_infeasible),
+            ("backup_recovery", self.backup_recovery),
             ("backup_start_infeasible", self.backup_start_infeasible),
             ("scp_not_converged", self.scp_not_converged),
             ("uncontrollable_row", self.uncontrollable_row),
@@ -45,6 +49,7 @@ impl FallbackCounts {
     pub fn add(&mut self, other: &FallbackCounts) {
         self.qp_infeasible += other.qp_infeasible;
         self.backup_infeasible += other.backup_infeasible;
+        self.backup_recovery += other.backup_recovery;
         self.backup_start_infeasible += other.backup_start_infeasible;
         self.scp_not_converged += other.scp_not_converged;
         self.uncontrollable_row += other.uncontrollable_row;

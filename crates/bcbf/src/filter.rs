@@ -396,6 +396,7 @@ impl SafetyFilter {
             let status = self.mpcs[k].solve(plant, x, t, &self.always, &self.bounds);
             match status {
                 MpcStatus::ShiftedPrevious => report.events.backup_infeasible += 1,
+                MpcStatus::Recovery { .. } => report.events.backup_recovery += 1,
                 MpcStatus::Infeasible => report.events.backup_start_infeasible += 1,
                 MpcStatus::NotConverged { .. } => report.events.scp_not_converged += 1,
                 _ => {}
@@ -425,12 +426,12 @@ impl SafetyFilter {
             if !self.is_running(&self.mpcs[k], t) || self.mpcs[k].plan().is_none() {
                 continue;
             }
-            let h = self.eventually_row(k, t, &mut report.events);
+            let h = self.eventually_row(k, &mut report.events);
             report.terminal_h.push((self.mpcs[k].part, h));
-            self.always_rows(k, t, &mut report.events);
+            self.always_rows(k, &mut report.events);
         }
         if report.brake {
-            self.always_rows(usize::MAX, t, &mut report.events);
+            self.always_rows(usize::MAX, &mut report.events);
         }
         report.rows = self.qp.rows();
         report.qp = self.qp.solve(u_ref, &self.bounds, u);
@@ -454,7 +455,7 @@ impl SafetyFilter {
     }
 
     /// Adds (21a) for backup `k`; returns `h_ψ(x_K)`.
-    fn eventually_row(&mut self, k: usize, t: f64, events: &mut FallbackCounts) -> f64 {
+    fn eventually_row(&mut self, k: usize, events: &mut FallbackCounts) -> f64 {
         let backup = &self.mpcs[k];
         let plan = backup.plan().expect("checked by the caller");
         let x_k = plan.terminal();
@@ -475,7 +476,7 @@ impl SafetyFilter {
                 .sum();
         }
         let mut rhs = -self.settings.gamma_eventually * h - dot(&self.w, &self.f);
-        if backup.schedule.epsilon_contracting(t) {
+        if plan.contracting {
             // ε ∂x_K/∂t of the contracting horizon, −D_K/K (12); −f_cl(x_K) for a constant plan.
             rhs += dot(&self.grad, plan.stage_sensitivity(plan.stages())) / plan.stages() as f64;
         }
@@ -485,13 +486,13 @@ impl SafetyFilter {
     }
 
     /// Adds (21b) along backup `k` (`usize::MAX` for the braking backup).
-    fn always_rows(&mut self, k: usize, t: f64, events: &mut FallbackCounts) {
+    fn always_rows(&mut self, k: usize, events: &mut FallbackCounts) {
         let (plan, part, contracting) = if k == usize::MAX {
             (self.brake.plan(), None, false)
         } else {
             let b = &self.mpcs[k];
             let plan = b.plan().expect("checked by the caller");
-            (plan, Some(b.part), b.schedule.epsilon_contracting(t))
+            (plan, Some(b.part), plan.contracting)
         };
         let last = match self.settings.always_rows {
             AlwaysRows::AllStages => plan.stages(),

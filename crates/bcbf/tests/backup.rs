@@ -264,20 +264,50 @@ fn mpc_solves_the_paper_start() {
     );
 }
 
-/// A target out of reach within the horizon (tight bounds) is `Infeasible` with no plan, and a
+/// A target out of reach within the horizon (tight bounds) gives a recovery plan, and a
 /// later solve with a previous plan falls back to `ShiftedPrevious`, whose plan is the previous
-/// inputs re-rolled from the new state.
+/// inputs re-rolled from the new state; without a previous plan a recovery plan is used, and only
+/// when even the Always constraints cannot be kept is the status `Infeasible`.
 #[test]
 fn unreachable_target_is_infeasible_never_panics() {
     let s = setup();
     // |u| ≤ 0.1 for at most 2 s moves at most ½·0.1·2² = 0.2 from rest; the target is ≥ 3.47 away.
     let tight = InputBounds::symmetric(2, 0.1);
     let mut backup = mpc(&s);
+    // No plan reaches the target and there is no previous plan: a recovery plan, which keeps the
+    // obstacle and comes as close to the target as it can by the deadline b = 3 itself.
     let status = backup.solve(&s.plant, &[0.0; 4], 0.0, &s.always, &tight);
+    assert!(matches!(status, MpcStatus::Recovery { .. }), "{status:?}");
+    assert_eq!(status.name(), "recovery");
+    let plan = backup.plan().expect("a recovery plan");
+    assert!(
+        (plan.node_time(plan.stages()) - 3.0).abs() < 1e-12,
+        "ends at the deadline"
+    );
+    assert!(plan.contracting);
+    assert!(
+        target_h(plan.terminal()) < 0.0,
+        "the target is out of reach"
+    );
+    for k in 0..=plan.stages() {
+        assert!(
+            obstacle_h(plan.state(k)) >= -1e-6,
+            "node {k} keeps the obstacle"
+        );
+    }
+    for u in &plan.inputs {
+        assert!(u.abs() <= 0.1 + 1e-12);
+    }
+    // Inside the obstacle at rest with |u| ≤ 0.1, not even the Always constraint can be kept
+    // (the discrete CBF condition asks h to grow by (1 − ρ)|h| each stage): no plan at all.
+    backup.reset();
+    let inside = [5.0, 2.0, 0.0, 0.0];
+    let status = backup.solve(&s.plant, &inside, 0.0, &s.always, &tight);
     assert_eq!(status, MpcStatus::Infeasible);
     assert!(!status.has_plan());
     assert!(backup.plan().is_none());
     assert_eq!(status.name(), "infeasible");
+    backup.reset();
 
     // A feasible solve, then an unreachable state: the shifted previous plan is kept.
     let bounds = InputBounds::symmetric(2, 5.0);
@@ -308,14 +338,6 @@ fn unreachable_target_is_infeasible_never_panics() {
         &mut RolloutWork::new(4, 2),
     );
     assert_eq!(states, plan.states);
-
-    // Starting inside the obstacle with no previous plan is infeasible too, not a panic.
-    backup.reset();
-    let inside = [5.0, 2.0, 0.0, 0.0];
-    assert_eq!(
-        backup.solve(&s.plant, &inside, 0.5, &s.always, &bounds),
-        MpcStatus::Infeasible
-    );
 }
 
 /// At the deadline `t = b` the backup has expired and drops its plan.

@@ -387,7 +387,15 @@ fn rebuild_rows(
                 .smooth_value(xk, st.kappa, &mut grad, &mut scratch);
             let (a, wf) = row_from(&plan.sensitivities[plan.stages()], &grad, &f, &g);
             let mut rhs = -st.gamma_eventually * h - wf;
-            let contracting = b.schedule.epsilon_contracting(t);
+            let contracting = plan.contracting;
+            assert_eq!(
+                contracting,
+                b.schedule.epsilon_contracting(t)
+                    || report
+                        .backups
+                        .iter()
+                        .any(|(p, s)| *p == b.part && s.name() == "recovery")
+            );
             if contracting {
                 let d = stage_derivative_fd(plant, plan, plan.stages());
                 rhs += dot(&grad, &d) / plan.stages() as f64;

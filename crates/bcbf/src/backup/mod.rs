@@ -22,6 +22,9 @@ pub struct BackupPlan {
     pub start_time: f64,
     /// Stage length `Δ`.
     pub stage_dt: f64,
+    /// Whether the plan's horizon contracts with time (ends at a fixed deadline), so that its nodes
+    /// move as `dx_k/dt = S_k ẋ − D_k/K`.
+    pub contracting: bool,
     /// States `x_0..x_K`, row-major, `(K + 1) · n`.
     pub states: Vec<f64>,
     /// Inputs `π_0..π_{K−1}`, row-major, `K · m`.
@@ -40,6 +43,7 @@ impl BackupPlan {
         BackupPlan {
             start_time: 0.0,
             stage_dt: 0.0,
+            contracting: false,
             states: vec![0.0; (stages + 1) * n],
             inputs: vec![0.0; stages * m],
             sensitivities: vec![DMatrix::zeros(n, n); stages + 1],
@@ -99,6 +103,7 @@ impl BackupPlan {
     pub fn copy_from(&mut self, other: &BackupPlan) {
         self.start_time = other.start_time;
         self.stage_dt = other.stage_dt;
+        self.contracting = other.contracting;
         self.states.copy_from_slice(&other.states);
         self.stage_sensitivities
             .copy_from_slice(&other.stage_sensitivities);

@@ -40,6 +40,10 @@ const REGULARIZATION: f64 = 1e-4;
 /// robustness weights, so slacks are zero whenever the linearized constraints can be met).
 const SLACK_WEIGHT: f64 = 1e4;
 
+/// Penalty per unit of terminal violation in a recovery plan: below [`SLACK_WEIGHT`], so that a
+/// recovery plan gives up reach before it gives up the Always constraints.
+const TERMINAL_SLACK_WEIGHT: f64 = 1e3;
+
 /// Largest slack for which an iterate counts as satisfying its Always constraints.
 const SLACK_TOLERANCE: f64 = 1e-7;
 
@@ -71,7 +75,15 @@ pub enum MpcStatus {
     /// The convex subproblem was infeasible or failed: the previous plan, shifted by one step, is used
     /// (DESIGN §5). Counted as a fallback.
     ShiftedPrevious,
-    /// Infeasible with no previous plan to fall back on (e.g. at the backup's first step).
+    /// No plan reaches the target and there is no previous plan to keep (typically from the backup's
+    /// first step): a recovery plan, which keeps the Always constraints and minimizes the terminal
+    /// violation `max(0, −h_ψ(x_K))`, is used, so that its row (21a), with `h_ψ(x_K) < 0`, drives the
+    /// state back towards the set the backup can certify. Counted as an event.
+    Recovery {
+        /// Convex subproblems solved.
+        iterations: usize,
+    },
+    /// No plan at all: not even a recovery plan keeps the Always constraints.
     Infeasible,
     /// The horizon has contracted to zero (`t = b`).
     Expired,
@@ -82,7 +94,10 @@ impl MpcStatus {
     pub fn has_plan(&self) -> bool {
         matches!(
             self,
-            Self::Solved { .. } | Self::NotConverged { .. } | Self::ShiftedPrevious
+            Self::Solved { .. }
+                | Self::NotConverged { .. }
+                | Self::ShiftedPrevious
+                | Self::Recovery { .. }
         )
     }
 
@@ -92,6 +107,7 @@ impl MpcStatus {
             Self::Solved { .. } => "solved",
             Self::NotConverged { .. } => "not_converged",
             Self::ShiftedPrevious => "shifted_previous",
+            Self::Recovery { .. } => "recovery",
             Self::Infeasible => "infeasible",
             Self::Expired => "expired",
         }
@@ -118,6 +134,9 @@ pub struct MpcBackup {
     grad: Vec<f64>,
     scratch: Vec<f64>,
     has_plan: bool,
+    recovering: bool,
+    soft_terminal: bool,
+    relax: bool,
     work: RolloutWork,
     a: DMatrix<f64>,
     b: DMatrix<f64>,
@@ -151,6 +170,9 @@ impl MpcBackup {
             grad: vec![0.0; n],
             scratch: vec![0.0; n],
             has_plan: false,
+            recovering: false,
+            soft_terminal: false,
+            relax: false,
             work: RolloutWork::new(n, m),
             a: DMatrix::zeros(n, n),
             b: DMatrix::zeros(n, m),
@@ -171,6 +193,7 @@ impl MpcBackup {
     /// Forgets the previous plan.
     pub fn reset(&mut self) {
         self.has_plan = false;
+        self.recovering = false;
     }
 
     /// Solves the backup from state `x` at time `t`.
@@ -194,18 +217,20 @@ impl MpcBackup {
                 .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
             self.iterate.copy_from(&self.shifted);
         } else {
-            self.cold_guess(plant, x, t, dt, bounds);
+            self.cold_guess(plant, x, t, dt, always, bounds);
         }
         let mut outcome = self.iterate_scp(plant, x, t, dt, always, bounds);
-        if !outcome.feasible && warm {
+        if !outcome.feasible && warm && !self.recovering {
             // The warm start may have led the iterations astray: retry from a cold start, keeping
             // the shifted previous plan as the fallback.
-            self.cold_guess(plant, x, t, dt, bounds);
+            self.cold_guess(plant, x, t, dt, always, bounds);
             outcome = self.iterate_scp(plant, x, t, dt, always, bounds);
         }
         if outcome.feasible {
             std::mem::swap(&mut self.plan, &mut self.iterate);
+            self.plan.contracting = self.schedule.epsilon_contracting(t);
             self.has_plan = true;
+            self.recovering = false;
             let iterations = outcome.solves;
             return if outcome.converged {
                 MpcStatus::Solved { iterations }
@@ -213,8 +238,35 @@ impl MpcBackup {
                 MpcStatus::NotConverged { iterations }
             };
         }
+        if warm && !self.recovering {
+            std::mem::swap(&mut self.plan, &mut self.shifted);
+            self.plan.contracting = self.schedule.epsilon_contracting(t);
+            return MpcStatus::ShiftedPrevious;
+        }
+        // No plan reaches the target within H(t): plan for the least violation at the deadline b
+        // itself (horizon b − t, which is all the task asks for, and contracts).
+        self.soft_terminal = true;
+        let dt = (self.schedule.b - t).max(horizon) / self.settings.stages as f64;
+        if warm {
+            self.iterate
+                .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
+        } else {
+            self.cold_guess(plant, x, t, dt, always, bounds);
+        }
+        let recovery = self.iterate_scp(plant, x, t, dt, always, bounds);
+        self.soft_terminal = false;
+        if recovery.feasible {
+            std::mem::swap(&mut self.plan, &mut self.iterate);
+            self.plan.contracting = true;
+            self.has_plan = true;
+            self.recovering = true;
+            return MpcStatus::Recovery {
+                iterations: recovery.solves,
+            };
+        }
         if warm {
             std::mem::swap(&mut self.plan, &mut self.shifted);
+            self.plan.contracting = self.schedule.epsilon_contracting(t);
             return MpcStatus::ShiftedPrevious;
         }
         self.has_plan = false;
@@ -261,13 +313,14 @@ impl MpcBackup {
     }
 
     /// The cold start's linearization point: inputs at zero where zero is admissible (else the
-    /// nearest bound), rolled out from `x`.
+    /// nearest bound), rolled out from `x`, then improved by one relaxed solve.
     fn cold_guess<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
         x: &[f64],
         t: f64,
         dt: f64,
+        always: &AlwaysSet,
         bounds: &InputBounds,
     ) {
         let m = bounds.lower.len();
@@ -277,6 +330,13 @@ impl MpcBackup {
         }
         self.iterate.start_time = t;
         self.iterate.rollout(plant, x, dt, &mut self.work);
+        // Linearizing an obstacle around this guess can wall the target off; a first solve without
+        // the linearized Always constraints gives a better linearization point (never a plan).
+        self.relax = true;
+        if self.convex_step(plant, x, t, dt, always, bounds).is_some() {
+            std::mem::swap(&mut self.iterate, &mut self.candidate);
+        }
+        self.relax = false;
     }
 
     /// One convex subproblem around `self.iterate`; on success the new iterate is in
@@ -325,6 +385,7 @@ impl MpcBackup {
         prog.reset(n_var, n);
         self.slacks.clear();
         let slacks = &mut self.slacks;
+        let relax = self.relax;
         let node = |k: usize| {
             if k == 0 {
                 NodeState::Fixed(x)
@@ -408,13 +469,26 @@ impl MpcBackup {
                     node: node(k_stages),
                     linearize_at: lin.state(k_stages),
                 };
-                prog.predicate_constraint(&[term], Affine::constant(0.0));
+                if self.soft_terminal {
+                    prog.soft_predicate_constraint(
+                        &[term],
+                        Affine::default(),
+                        TERMINAL_SLACK_WEIGHT,
+                    );
+                } else {
+                    prog.predicate_constraint(&[term], Affine::constant(0.0));
+                }
             }
             // (17e) on the smooth value the filter uses, linearized (hard).
             None => {
                 let xb = lin.state(k_stages);
                 let h = self.target.smooth_value(xb, kappa, grad, scratch);
-                prog.non_negative(linear_model(h, grad, node(k_stages), xb));
+                let e = linear_model(h, grad, node(k_stages), xb);
+                if self.soft_terminal {
+                    prog.soft_non_negative(e, TERMINAL_SLACK_WEIGHT);
+                } else {
+                    prog.non_negative(e);
+                }
             }
         }
         // Always parts along the horizon in discrete CBF form (19b), DESIGN §2–3, on the same h_G
@@ -448,11 +522,12 @@ impl MpcBackup {
                                 node: node(k - 1),
                                 linearize_at: lin.state(k - 1),
                             };
-                            constrain(prog, slacks, &[now, before], Affine::constant(0.0));
+                            constrain(prog, slacks, relax, &[now, before], Affine::constant(0.0));
                         } else {
-                            constrain(prog, slacks, &[now], Affine::constant(0.0));
+                            constrain(prog, slacks, relax, &[now], Affine::constant(0.0));
                         }
                     }
+                    None if relax => {}
                     None => {
                         // Several predicates or a box: the smooth h_G, linearized, softened.
                         let xk = lin.state(k);
@@ -478,14 +553,18 @@ impl MpcBackup {
 }
 
 /// A predicate constraint; one with a linearized (non-convex) term is softened with a penalized slack
-/// recorded in `slacks`, exact ones stay hard.
+/// recorded in `slacks` (or left out when `relax`), exact ones stay hard.
 fn constrain(
     prog: &mut ConicProgram,
     slacks: &mut Vec<usize>,
+    relax: bool,
     terms: &[PredicateTerm<'_>],
     rest: Affine,
 ) {
     if ConicProgram::has_linearized_term(terms) {
+        if relax {
+            return;
+        }
         slacks.push(prog.soft_predicate_constraint(terms, rest, SLACK_WEIGHT));
     } else {
         prog.predicate_constraint(terms, rest);
