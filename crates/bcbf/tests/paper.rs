@@ -188,3 +188,20 @@ fn bad_setup_is_an_error() {
         assert!(matches!(run, Err(SimError::Setup(_))), "duration {d}");
     }
 }
+
+/// The hand-off case: started at (0, 6) moving at (1, −1), the robot leaves target 1 at about
+/// 7 m/s away from target 2, so target 2's backup has no plan from its first step. The recovery plan
+/// (least violation at the deadline, Always constraints kept) is used, the obstacle is never
+/// touched, and target 2 is still reached inside its window.
+#[test]
+fn backup_that_starts_infeasible_recovers() {
+    let (task, run) = run_paper(5.0, &[0.0, 6.0, 1.0, -1.0], &Sinusoid::paper());
+    let run = run.expect("the run completes");
+    assert!(run.fallbacks.backup_recovery > 0, "{:?}", run.fallbacks);
+    assert!(obstacle_min_h(&run) > 0.0);
+    let verdict = monitor::evaluate(&task, &run.sample_times, &run.samples).unwrap();
+    let target2 = &verdict.parts[2];
+    let reach = target2.reach_time.expect("target 2 reached");
+    assert!((3.2..=6.0).contains(&reach), "reach time {reach}");
+    assert!(verdict.satisfied, "{verdict:?}");
+}
