@@ -50,8 +50,10 @@ pub struct AlwaysSet {
 impl AlwaysSet {
     /// The Always parts of `task`, for a state of length `n`.
     pub fn new(task: &Task, kappa: f64, gamma: f64, n: usize) -> Self {
+        // A part whose formula is `True` constrains nothing; the monitor still evaluates it.
         let parts = task
             .always_indices()
+            .filter(|&j| !task.parts()[j].formula.literals().is_empty())
             .map(|j| {
                 let p = &task.parts()[j];
                 AlwaysPart {

@@ -530,20 +530,21 @@ impl MpcBackup {
                     None if relax => {}
                     None => {
                         // Several predicates or a box: the smooth h_G, linearized, softened.
+                        // `set` is not empty and holds only parts with predicates, so h_G exists.
                         let xk = lin.state(k);
-                        let h = always
-                            .value_grad_with(xk, lo, hi, grad, scratch)
-                            .expect("set is not empty");
-                        let mut e = linear_model(h, grad, node(k), xk);
-                        if chained {
+                        if let Some(h) = always.value_grad_with(xk, lo, hi, grad, scratch) {
+                            let mut e = linear_model(h, grad, node(k), xk);
                             let (plo, phi) = stage(k - 1);
                             let xp = if k == 1 { x } else { lin.state(k - 1) };
-                            let hp = always
-                                .value_grad_with(xp, plo, phi, grad, scratch)
-                                .expect("same set");
-                            e.add_scaled(&linear_model(hp, grad, node(k - 1), xp), -rho);
+                            if chained {
+                                if let Some(hp) =
+                                    always.value_grad_with(xp, plo, phi, grad, scratch)
+                                {
+                                    e.add_scaled(&linear_model(hp, grad, node(k - 1), xp), -rho);
+                                }
+                            }
+                            slacks.push(prog.soft_non_negative(e, SLACK_WEIGHT));
                         }
-                        slacks.push(prog.soft_non_negative(e, SLACK_WEIGHT));
                     }
                 }
             }
