@@ -289,6 +289,28 @@ fn bad_overrides_and_missing_files_exit_2() {
         stderr(&o)
     );
 
+    // Optional keys the file leaves out can still be set; a misspelt one lists them.
+    let dir = temp_dir("optional");
+    let file = edited_paper(&dir, "duration = 6.0", "");
+    let o = bcbf(&[
+        "run",
+        file.to_str().unwrap(),
+        "--out",
+        dir.join("o").to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "duration=6.5",
+        "--set",
+        "task.1.lead=0.3",
+        "--set",
+        "task.0.predicates.0.components=[\"px\",\"py\"]",
+    ]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    assert_eq!(summary(&dir.join("o"))["duration"], 6.5);
+    let o = bcbf(&["run", "--set", "task.1.leed=0.3"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("unknown key `task.1.leed`; valid keys here: task.1.interval, task.1.lead, task.1.op, task.1.predicates"), "{}", stderr(&o));
+
     let o = bcbf(&["run", "/nonexistent/scenario.toml"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("cannot read scenario /nonexistent/scenario.toml"));

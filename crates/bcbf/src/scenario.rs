@@ -431,16 +431,43 @@ fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), Scena
         .split_once('=')
         .ok_or_else(|| fail("expected KEY=VALUE".into()))?;
     let path: Vec<&str> = key.trim().split('.').collect();
-    let (head, rest) = path
-        .split_first()
-        .expect("split yields at least one segment");
-    let Some(child) = table.get_mut(*head) else {
-        let valid = table.keys().cloned().collect::<Vec<_>>().join(", ");
-        return Err(fail(format!(
-            "unknown key `{head}`; valid keys here: {valid}"
-        )));
-    };
-    set_path(child, rest, head, parse_value(raw.trim())).map_err(fail)
+    let mut root = toml::Value::Table(std::mem::take(table));
+    let result = set_path(&mut root, &path, "", parse_value(raw.trim()));
+    if let toml::Value::Table(t) = root {
+        *table = t;
+    }
+    result.map_err(fail)
+}
+
+/// Keys a table may hold that are absent when unset (their default depends on other fields), by
+/// the table's path with list indices written `N`.
+fn optional_keys(table_path: &str) -> &'static [&'static str] {
+    match table_path {
+        "" => &["duration"],
+        "initial" => &["state"],
+        "input" => &["lower", "upper"],
+        "reference" => &["offset", "amplitude", "frequency", "phase", "value"],
+        "controller" => &["q"],
+        "task.N" => &["lead"],
+        "task.N.predicates.N" => &[
+            "components",
+            "center",
+            "radius",
+            "lower",
+            "upper",
+            "normal",
+            "offset",
+        ],
+        _ => &[],
+    }
+}
+
+/// `task.1.predicates.0` → `task.N.predicates.N`.
+fn path_pattern(path: &str) -> String {
+    path.split('.')
+        .map(|s| if s.parse::<usize>().is_ok() { "N" } else { s })
+        .collect::<Vec<_>>()
+        .join(".")
 }
 
 fn set_path(
@@ -456,8 +483,20 @@ fn set_path(
     let here = join_key(walked, head);
     match value {
         toml::Value::Table(t) => {
-            let valid = t
+            let optional = optional_keys(&path_pattern(walked));
+            if !t.contains_key(*head) && optional.contains(head) && rest.is_empty() {
+                t.insert(head.to_string(), new);
+                return Ok(());
+            }
+            let mut keys: Vec<&str> = t
                 .keys()
+                .map(String::as_str)
+                .chain(optional.iter().copied())
+                .collect();
+            keys.sort_unstable();
+            keys.dedup();
+            let valid = keys
+                .iter()
                 .map(|k| join_key(walked, k))
                 .collect::<Vec<_>>()
                 .join(", ");
@@ -554,6 +593,15 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
         return Err(invalid(
             "duration",
             format!("must be positive and finite, got {duration}"),
+        ));
+    }
+    if duration < task.horizon() {
+        return Err(invalid(
+            "duration",
+            format!(
+                "{duration} s is shorter than the task, whose last window ends at {} s: the monitor could not judge every part",
+                task.horizon()
+            ),
         ));
     }
     Ok(Scenario {
