@@ -47,6 +47,25 @@ const TERMINAL_SLACK_WEIGHT: f64 = 1e3;
 /// Largest slack for which an iterate counts as satisfying its Always constraints.
 const SLACK_TOLERANCE: f64 = 1e-7;
 
+/// One backup problem: the plant, the state `x` at time `t`, the stage length `Δ`, the Always set
+/// and the input bounds.
+struct Problem<'a, P: ?Sized> {
+    plant: &'a P,
+    x: &'a [f64],
+    t: f64,
+    dt: f64,
+    always: &'a AlwaysSet,
+    bounds: &'a InputBounds,
+}
+
+impl<P: ?Sized> Clone for Problem<'_, P> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<P: ?Sized> Copy for Problem<'_, P> {}
+
 /// What a run of sequential convex iterations achieved.
 #[derive(Debug, Clone, Copy)]
 struct ScpOutcome {
@@ -211,20 +230,28 @@ impl MpcBackup {
             return MpcStatus::Expired;
         }
         let dt = horizon / self.settings.stages as f64;
+        let problem = Problem {
+            plant,
+            x,
+            t,
+            dt,
+            always,
+            bounds,
+        };
         let warm = self.has_plan;
         if warm {
             self.shifted
                 .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
             self.iterate.copy_from(&self.shifted);
         } else {
-            self.cold_guess(plant, x, t, dt, always, bounds);
+            self.cold_guess(&problem);
         }
-        let mut outcome = self.iterate_scp(plant, x, t, dt, always, bounds);
+        let mut outcome = self.iterate_scp(&problem);
         if !outcome.feasible && warm && !self.recovering {
             // The warm start may have led the iterations astray: retry from a cold start, keeping
             // the shifted previous plan as the fallback.
-            self.cold_guess(plant, x, t, dt, always, bounds);
-            outcome = self.iterate_scp(plant, x, t, dt, always, bounds);
+            self.cold_guess(&problem);
+            outcome = self.iterate_scp(&problem);
         }
         if outcome.feasible {
             std::mem::swap(&mut self.plan, &mut self.iterate);
@@ -251,9 +278,9 @@ impl MpcBackup {
             self.iterate
                 .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
         } else {
-            self.cold_guess(plant, x, t, dt, always, bounds);
+            self.cold_guess(&problem);
         }
-        let recovery = self.iterate_scp(plant, x, t, dt, always, bounds);
+        let recovery = self.iterate_scp(&problem);
         self.soft_terminal = false;
         if recovery.feasible {
             std::mem::swap(&mut self.plan, &mut self.iterate);
@@ -277,22 +304,14 @@ impl MpcBackup {
     /// Always constraints carry penalized slacks, so a subproblem is infeasible only when the hard
     /// constraints (dynamics, bounds, terminal reach) are; an iterate counts as feasible when its
     /// slacks vanish, and then (convex–concave procedure) it satisfies the true constraints.
-    fn iterate_scp<P: Plant + ?Sized>(
-        &mut self,
-        plant: &P,
-        x: &[f64],
-        t: f64,
-        dt: f64,
-        always: &AlwaysSet,
-        bounds: &InputBounds,
-    ) -> ScpOutcome {
+    fn iterate_scp<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) -> ScpOutcome {
         let mut outcome = ScpOutcome {
             solves: 0,
             feasible: false,
             converged: false,
         };
         for _ in 0..self.settings.scp_iterations {
-            let Some(slack) = self.convex_step(plant, x, t, dt, always, bounds) else {
+            let Some(slack) = self.convex_step(p) else {
                 break;
             };
             outcome.solves += 1;
@@ -314,15 +333,15 @@ impl MpcBackup {
 
     /// The cold start's linearization point: inputs at zero where zero is admissible (else the
     /// nearest bound), rolled out from `x`, then improved by one relaxed solve.
-    fn cold_guess<P: Plant + ?Sized>(
-        &mut self,
-        plant: &P,
-        x: &[f64],
-        t: f64,
-        dt: f64,
-        always: &AlwaysSet,
-        bounds: &InputBounds,
-    ) {
+    fn cold_guess<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) {
+        let Problem {
+            plant,
+            x,
+            t,
+            dt,
+            bounds,
+            ..
+        } = *p;
         let m = bounds.lower.len();
         for (k, u) in self.iterate.inputs.iter_mut().enumerate() {
             let j = k % m;
@@ -333,7 +352,7 @@ impl MpcBackup {
         // Linearizing an obstacle around this guess can wall the target off; a first solve without
         // the linearized Always constraints gives a better linearization point (never a plan).
         self.relax = true;
-        if self.convex_step(plant, x, t, dt, always, bounds).is_some() {
+        if self.convex_step(p).is_some() {
             std::mem::swap(&mut self.iterate, &mut self.candidate);
         }
         self.relax = false;
@@ -341,16 +360,16 @@ impl MpcBackup {
 
     /// One convex subproblem around `self.iterate`; on success the new iterate is in
     /// `self.candidate` and the largest slack is returned.
-    fn convex_step<P: Plant + ?Sized>(
-        &mut self,
-        plant: &P,
-        x: &[f64],
-        t: f64,
-        dt: f64,
-        always: &AlwaysSet,
-        bounds: &InputBounds,
-    ) -> Option<f64> {
-        self.build(plant, x, t, dt, always, bounds);
+    fn convex_step<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) -> Option<f64> {
+        let Problem {
+            plant,
+            x,
+            t,
+            dt,
+            bounds,
+            ..
+        } = *p;
+        self.build(p);
         let sol = self.program.solve(quiet_settings());
         if !sol.is_solved() || sol.z.iter().any(|v| !v.is_finite()) {
             return None;
@@ -367,15 +386,15 @@ impl MpcBackup {
     }
 
     /// Builds the convex subproblem around `self.iterate`.
-    fn build<P: Plant + ?Sized>(
-        &mut self,
-        plant: &P,
-        x: &[f64],
-        t: f64,
-        dt: f64,
-        always: &AlwaysSet,
-        bounds: &InputBounds,
-    ) {
+    fn build<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) {
+        let Problem {
+            plant,
+            x,
+            t,
+            dt,
+            always,
+            bounds,
+        } = *p;
         let (n, m, k_stages) = (plant.state_dim(), plant.input_dim(), self.settings.stages);
         let off_x = k_stages * m;
         let off_s = off_x + k_stages * n;
