@@ -274,6 +274,7 @@ impl MpcBackup {
         // itself (horizon b − t, which is all the task asks for, and contracts).
         self.soft_terminal = true;
         let dt = (self.schedule.b - t).max(horizon) / self.settings.stages as f64;
+        let problem = Problem { dt, ..problem };
         if warm {
             self.iterate
                 .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
