@@ -33,7 +33,7 @@ enum Command {
     Run {
         /// Scenario file (TOML); without it the built-in paper scenario runs.
         scenario: Option<PathBuf>,
-        /// Output directory for trajectory.csv, backups.csv and summary.json.
+        /// Output directory for trajectory.csv, backups.csv, steps.csv and summary.json.
         #[arg(long, default_value = "bcbf-out")]
         out: PathBuf,
         /// Override a scenario field by its dotted TOML path, e.g. `--set input.upper=[10,10]`.
@@ -96,6 +96,10 @@ fn run(path: Option<PathBuf>, out: &std::path::Path, set: &[String], quiet: bool
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
     output::write_trajectory(&out.join("trajectory.csv"), &run)?;
     output::write_backups(&out.join("backups.csv"), &run)?;
+    let parts: Vec<(usize, bool)> = (scenario.task.parts().iter().enumerate())
+        .map(|(i, p)| (i, p.op == bcbf::spec::Temporal::Eventually))
+        .collect();
+    output::write_steps(&out.join("steps.csv"), &run, &parts)?;
     let json = summary::json(&scenario, &run, &verdict);
     let text = serde_json::to_string_pretty(&json).context("serializing the summary")?;
     std::fs::write(out.join("summary.json"), text + "\n")

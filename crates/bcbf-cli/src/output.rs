@@ -66,3 +66,61 @@ pub fn write_backups(path: &Path, run: &Run) -> Result<()> {
     w.flush()
         .with_context(|| format!("cannot write {}", path.display()))
 }
+
+/// `steps.csv`: one row per control step with what the controller did — the active parts, every
+/// part's `h` at the state, each Eventually backup's status and terminal `h`, whether the braking
+/// backup ran, the QP's status and row count, and the wall time of each phase in microseconds.
+pub fn write_steps(path: &Path, run: &Run, parts: &[(usize, bool)]) -> Result<()> {
+    let mut w =
+        csv::Writer::from_path(path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut header: Vec<String> = vec!["step".into(), "t".into(), "active".into()];
+    header.extend(parts.iter().map(|(p, _)| format!("h_{}", p + 1)));
+    for (p, eventually) in parts {
+        if *eventually {
+            header.push(format!("backup_{}", p + 1));
+            header.push(format!("terminal_h_{}", p + 1));
+        }
+    }
+    header.extend(["brake", "qp", "rows", "backup_us", "filter_us", "step_us"].map(String::from));
+    w.write_record(&header)?;
+    for (i, s) in run.steps.iter().enumerate() {
+        let mut row = vec![
+            i.to_string(),
+            s.t.to_string(),
+            s.active
+                .iter()
+                .map(|p| (p + 1).to_string())
+                .collect::<Vec<_>>()
+                .join(";"),
+        ];
+        row.extend(s.h.iter().map(|h| h.to_string()));
+        for (p, eventually) in parts {
+            if *eventually {
+                let status = s
+                    .backups
+                    .iter()
+                    .find(|(q, _)| q == p)
+                    .map(|(_, b)| b.name());
+                row.push(status.unwrap_or("").to_string());
+                let h = s
+                    .terminal_h
+                    .iter()
+                    .find(|(q, _)| q == p)
+                    .map(|(_, h)| h.to_string());
+                row.push(h.unwrap_or_default());
+            }
+        }
+        let us = |d: std::time::Duration| format!("{:.1}", d.as_secs_f64() * 1e6);
+        row.extend([
+            s.brake.to_string(),
+            s.qp.name().to_string(),
+            s.rows.to_string(),
+            us(s.backup_time),
+            us(s.filter_time),
+            us(s.step_time),
+        ]);
+        w.write_record(&row)?;
+    }
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))
+}

@@ -171,7 +171,7 @@ pub fn human(scenario: &Scenario, run: &Run, verdict: &Verdict, out: &Path) -> S
     );
     let _ = writeln!(
         s,
-        "wrote {}/{{trajectory.csv, backups.csv, summary.json}}",
+        "wrote {}/{{trajectory.csv, backups.csv, steps.csv, summary.json}}",
         out.display()
     );
     s

@@ -53,6 +53,13 @@ fn default_run_is_the_satisfied_paper_scenario() {
     assert_eq!(lines.count(), 601, "600 control steps plus the final state");
     let backups = std::fs::read_to_string(out.join("backups.csv")).unwrap();
     assert!(backups.starts_with("step,t,part,stage,px,py,vx,vy\n"));
+    let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    let mut step_lines = steps.lines();
+    assert_eq!(
+        step_lines.next(),
+        Some("step,t,active,h_1,h_2,h_3,backup_2,terminal_h_2,backup_3,terminal_h_3,brake,qp,rows,backup_us,filter_us,step_us")
+    );
+    assert_eq!(step_lines.count(), 600);
     let s = summary(&out);
     assert_eq!(s["satisfied"], true);
     assert!(s["robustness"].as_f64().unwrap() > 0.0);
