@@ -1,4 +1,4 @@
-//! The Always parts as one time-varying safe set `h_G(x, t)` (15), (16), DESIGN §2.
+//! The Always parts as one time-varying safe set `h_G(x, t)` (15), (16), docs/method.md.
 //!
 //! `h_G(x, t) = −(1/κ) ln Σ_{j active at t} Σ_{μ ∈ ψ_j} exp(−κ h_μ(x))`: inactive parts are left out
 //! (they are `+∞`, not `0`), and the parts' own conjunctions are flattened into the same smooth

@@ -1,4 +1,4 @@
-//! Fallbacks and the events that trigger them, DESIGN §5. Nothing here panics or errors: an
+//! Fallbacks and the events that trigger them, docs/method.md. Nothing here panics or errors: an
 //! infeasible problem takes its documented fallback and is counted.
 //!
 //! | event | what happens |

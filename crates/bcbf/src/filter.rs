@@ -1,4 +1,4 @@
-//! The safety filter (21), DESIGN §5: at every control instant, solve each active backup, turn the
+//! The safety filter (21), docs/method.md: at every control instant, solve each active backup, turn the
 //! backup trajectories into linear constraints on `u`, and solve
 //!
 //! ```text
@@ -540,7 +540,7 @@ impl SafetyFilter {
         self.qp.add_row(&self.row, rhs, kind);
     }
 
-    /// The fallback input (DESIGN §5): `π_0` of the running Eventually backup with the earliest
+    /// The fallback input (docs/method.md): `π_0` of the running Eventually backup with the earliest
     /// deadline, else of the braking backup, else `u_ref`; clamped to `U` by the caller.
     fn fallback_input<P: Plant + ?Sized>(
         &mut self,

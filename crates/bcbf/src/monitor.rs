@@ -1,6 +1,6 @@
 //! The monitor: evaluates a task on a sampled trajectory, independently of the controller's code
 //! path (it uses only the task's exact predicate values, never the barrier, backup or filter code,
-//! nor any value the controller recorded). DESIGN §7.
+//! nor any value the controller recorded). docs/method.md.
 //!
 //! Semantics, with the task evaluated at time 0 and closed windows, over the samples `(tₛ, xₛ)`:
 //! - `ψ` at a sample: the minimum of its predicates' values (`+∞` for `True`);

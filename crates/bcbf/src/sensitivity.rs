@@ -1,4 +1,4 @@
-//! Sensitivity of a backup trajectory to its initial state, DESIGN §4.
+//! Sensitivity of a backup trajectory to its initial state, docs/method.md.
 //!
 //! `S_k = ∂x_k/∂x₀` with `S₀ = I`. For an open-loop plan the inputs are held fixed and
 //! `S_{k+1} = A_k S_k` with `A_k = ∂F_Δ/∂x (x_k, π_k)`; for a feedback policy `π(x)` the closed-loop

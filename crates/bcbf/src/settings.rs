@@ -22,7 +22,7 @@ fn err(field: &str, message: impl Into<String>) -> SettingsError {
 /// Which stages of each backup trajectory carry an Always row (21b) in the filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum AlwaysRows {
-    /// Every node `k = 0..K` of every backup (the default; see DESIGN §5).
+    /// Every node `k = 0..K` of every backup (the default; see docs/method.md).
     #[default]
     AllStages,
     /// Only `k = 0`, the paper's Remark 4.

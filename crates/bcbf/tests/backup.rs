@@ -1,4 +1,4 @@
-//! Properties of the backups (DESIGN §3, §5): the contractive schedule `H(t) = min(T, b − t)`, the
+//! Properties of the backups (docs/method.md, §5): the contractive schedule `H(t) = min(T, b − t)`, the
 //! MPC backup's plans (reach the target, respect the bounds and the obstacle, are a true rollout of
 //! their inputs) and its infeasible/expired outcomes, the shifted-plan fallback and the braking
 //! backup.

@@ -1,4 +1,4 @@
-//! Properties of the Always set `h_G(x, t)` (DESIGN §2): inactive parts are left out of the smooth
+//! Properties of the Always set `h_G(x, t)` (docs/method.md): inactive parts are left out of the smooth
 //! minimum (never counted as `h = 0`), windows are closed at both ends, and with no active part
 //! there is no constraint.
 

@@ -1,4 +1,4 @@
-//! Properties of the safety filter (21), DESIGN §5: the QP's answer is the exact minimizer (checked
+//! Properties of the safety filter (21), docs/method.md: the QP's answer is the exact minimizer (checked
 //! against a brute-force 2-D solver), infeasibility is reported only when no feasible point exists,
 //! and `SafetyFilter::step` returns inputs that satisfy every row (21a)/(21b) rebuilt independently
 //! from the public backup plans.

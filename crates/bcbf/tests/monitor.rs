@@ -1,4 +1,4 @@
-//! Properties of the monitor (DESIGN §7): it agrees with a hand-computed constant-velocity trace,
+//! Properties of the monitor (docs/method.md): it agrees with a hand-computed constant-velocity trace,
 //! its robustness sign equals satisfaction, and it refuses traces it cannot evaluate.
 
 use bcbf::monitor::{evaluate, MonitorError};

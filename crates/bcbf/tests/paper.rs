@@ -1,4 +1,4 @@
-//! The paper's Section V scenario end to end (DESIGN §6, §7): the closed loop satisfies the task
+//! The paper's Section V scenario end to end (docs/method.md, §7): the closed loop satisfies the task
 //! according to the independent monitor, and a non-finite state or reference stops the run with
 //! `SimError::NonFinite` at the step where it appears instead of panicking.
 

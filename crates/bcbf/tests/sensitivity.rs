@@ -1,4 +1,4 @@
-//! Properties of the discretized plant and of the sensitivities `S_k = ∂x_k/∂x₀` (DESIGN §4):
+//! Properties of the discretized plant and of the sensitivities `S_k = ∂x_k/∂x₀` (docs/method.md):
 //! every exact derivative equals a central finite difference of the map it differentiates.
 
 use bcbf::dynamics::{rk4_step, DoubleIntegrator, Plant};

@@ -1,4 +1,4 @@
-//! The braking safety backup, DESIGN §5: the plant's braking policy `π_brake(x)` rolled out over a
+//! The braking safety backup, docs/method.md: the plant's braking policy `π_brake(x)` rolled out over a
 //! fixed horizon, with closed-loop sensitivities. It protects the Always set in intervals where no
 //! Eventually backup exists (e.g. after one target is reached and before the next backup starts).
 

@@ -1,5 +1,5 @@
-//! Backup controllers: one MPC backup per Eventually part (17)–(19), DESIGN §3, and the braking
-//! safety backup for intervals without an Eventually backup, DESIGN §5.
+//! Backup controllers: one MPC backup per Eventually part (17)–(19), docs/method.md, and the braking
+//! safety backup for intervals without an Eventually backup, docs/method.md.
 //!
 //! A backup produces a [`BackupPlan`]: the trajectory `x_0..x_K` from the current state, the inputs
 //! that generate it, and the sensitivities `S_k = ∂x_k/∂x_0` the filter needs.
@@ -142,7 +142,7 @@ impl BackupPlan {
     }
 
     /// Writes into `self` the previous plan shifted to start at `t` with stage length `dt`: the
-    /// input at each new node is the previous plan's input at that time (DESIGN §5 fallback and the
+    /// input at each new node is the previous plan's input at that time (docs/method.md fallback and the
     /// SCP warm start), then the plan is rolled out from `x0`.
     pub fn shift_from<P: Plant + ?Sized>(
         &mut self,
@@ -209,7 +209,7 @@ impl Schedule {
         self.b - self.horizon
     }
 
-    /// The consistency condition of DESIGN §3: `a − t₀ ≤ T ≤ b − t₀`.
+    /// The consistency condition of docs/method.md: `a − t₀ ≤ T ≤ b − t₀`.
     pub fn is_consistent(&self) -> bool {
         self.a - self.t0 <= self.horizon + 1e-12 && self.horizon <= self.b - self.t0 + 1e-12
     }

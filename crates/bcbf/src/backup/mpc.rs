@@ -1,4 +1,4 @@
-//! The MPC backup of one Eventually part (17), (19), DESIGN §3, solved by sequential convex
+//! The MPC backup of one Eventually part (17), (19), docs/method.md, solved by sequential convex
 //! programming with Clarabel.
 //!
 //! Decision variables: `π_0..π_{K−1}`, `x_1..x_K` and epigraph variables `s_1..s_K` with
@@ -9,16 +9,19 @@
 //! s.t.       x_{k+1} = F_Δ(x̄_k, π̄_k) + A_k (x_k − x̄_k) + B_k (π_k − π̄_k)    (17b), exact if linear
 //!            π_k ∈ U                                                          (17c)
 //!            x_0 = x(t)                                                       (17d)
-//!            h_μ(x_K) ≥ m_F for every μ ∈ ψ_i                                 (17e)
-//!            h_μ(x_{k+1}) − m_G ≥ (1 − γ_G Δ)(h_μ(x_k) − m_G)  for μ of parts active at t+kΔ, t+(k+1)Δ
-//!            h_μ(x_k) ≥ m_G                                  at the node where a part switches on (19b)
+//!            h_ψ(x_K) ≥ 0                                                     (17e)
+//!            h_G(x_{k+1}) ≥ (1 − γ_G Δ) h_G(x_k)   nodes k, k+1 carrying the same Always parts (19b)
+//!            h_G(x_k) ≥ 0                          a node whose set of Always parts changed
 //! ```
 //!
-//! The margins `m = ln(L)/κ` (`L` the number of predicates conjoined, 0 for one predicate) make the
-//! per-predicate constraints imply the smooth-minimum constraints the filter uses, since the smooth
-//! minimum of `L` values is at least their minimum minus `ln(L)/κ`. Predicates are modelled as in
-//! [`conic`](super::conic): concave ones exactly, convex ones (obstacles) linearized around the
-//! previous plan, so each iterate is feasible for the true constraints.
+//! `h_ψ` and `h_G` are the smooth values the filter uses, so that the MPC certifies exactly what the
+//! filter's rows then keep. Where a constraint involves one ball or half-plane it is modelled as in
+//! [`conic`](super::conic): the concave part exactly, the convex part (an obstacle) linearized around
+//! the previous plan, a lower bound, so the iterate satisfies the true constraint. Conjunctions and
+//! boxes are linearized around the previous plan. Every constraint with a linearized term carries a
+//! penalized slack, and a plan is accepted only when all slacks vanish. When no plan reaches the
+//! target, a recovery plan with the reach constraint softened and the horizon `b − t` is tried
+//! (see [`MpcStatus::Recovery`]).
 //!
 //! The number of stages `K` is fixed and the stage length is `Δ = H(t)/K`, which keeps the problem's
 //! structure fixed as the horizon contracts.
@@ -92,7 +95,7 @@ pub enum MpcStatus {
         iterations: usize,
     },
     /// The convex subproblem was infeasible or failed: the previous plan, shifted by one step, is used
-    /// (DESIGN §5). Counted as a fallback.
+    /// (docs/method.md). Counted as a fallback.
     ShiftedPrevious,
     /// No plan reaches the target and there is no previous plan to keep (typically from the backup's
     /// first step): a recovery plan, which keeps the Always constraints and minimizes the terminal
@@ -511,7 +514,7 @@ impl MpcBackup {
                 }
             }
         }
-        // Always parts along the horizon in discrete CBF form (19b), DESIGN §2–3, on the same h_G
+        // Always parts along the horizon in discrete CBF form (19b), docs/method.md, on the same h_G
         // the filter uses. Node k carries the parts whose window meets the stage [t_{k−1}, t_k]; the
         // chain compares node k with node k−1 only when both carry the same parts, and a node whose
         // set changed must be inside (h_G ≥ 0).

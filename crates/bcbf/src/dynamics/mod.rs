@@ -1,8 +1,8 @@
 //! Control-affine plants `ẋ = f(x) + g(x) u` (1) and their discretizations.
 //!
 //! A [`Plant`] gives `f`, `g`, a one-step map `x⁺ = F_Δ(x, u)` with exact Jacobians (for the MPC
-//! backup and the sensitivity recursion, DESIGN §4), and a braking policy for the safety backup
-//! (DESIGN §5). Plants without an exact discretization use [`rk4_step`].
+//! backup and the sensitivity recursion, docs/method.md), and a braking policy for the safety backup
+//! (docs/method.md). Plants without an exact discretization use [`rk4_step`].
 
 mod double_integrator;
 
