@@ -825,6 +825,7 @@ fn predicate_from(
     predicate.resolve(state_names).map_err(|e| {
         let name = match &e {
             crate::spec::SpecError::UnknownComponent { .. } => "components",
+            crate::spec::SpecError::Expression(_) => "expression",
             crate::spec::SpecError::Dimension { what, .. } => what,
             crate::spec::SpecError::Range { what, .. } => {
                 what.split_whitespace().next().unwrap_or("shape")

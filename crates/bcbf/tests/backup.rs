@@ -61,6 +61,15 @@ fn target_h(x: &[f64]) -> f64 {
     TARGET_R * TARGET_R - (x[0] - TARGET_C[0]).powi(2) - (x[1] - TARGET_C[1]).powi(2)
 }
 
+/// The horizon a plan of this status has: `H(t) = min(T, b − t)`, or `b − t` for a recovery plan,
+/// which aims at the deadline itself. A recovery plan need not reach the target.
+fn plan_horizon(backup: &MpcBackup, status: MpcStatus, t: f64) -> (f64, bool) {
+    match status {
+        MpcStatus::Recovery { .. } => (backup.schedule.b - t, false),
+        _ => (backup.schedule.backup_horizon(t), true),
+    }
+}
+
 /// Checks a plan made at `(t, x)` with bounds `bounds`: start time, stage length, bounds, a true
 /// rollout of its own inputs (states and `S_k`), terminal target and obstacle along the nodes.
 fn check_plan(
@@ -69,7 +78,7 @@ fn check_plan(
     t: f64,
     x: &[f64],
     bounds: &InputBounds,
-    horizon: f64,
+    (horizon, reaches): (f64, bool),
 ) -> Result<(), TestCaseError> {
     let k = s.settings.stages;
     prop_assert_eq!(plan.stages(), k);
@@ -111,9 +120,9 @@ fn check_plan(
         );
     }
     prop_assert_eq!(plan.state(0), x);
-    // The terminal state satisfies the target (17e).
+    // The terminal state satisfies the target (17e), unless it is a recovery plan.
     let h_term = target_h(plan.terminal());
-    prop_assert!(h_term >= -1e-6, "terminal h_ψ = {h_term}");
+    prop_assert!(!reaches || h_term >= -1e-6, "terminal h_ψ = {h_term}");
     // The obstacle (an Always part active over the whole horizon) holds at every node: the discrete
     // CBF condition h_{k+1} ≥ (1 − γΔ) h_k with h_0 ≥ 0 keeps every h_k ≥ 0.
     for kk in 0..=k {
@@ -199,7 +208,7 @@ proptest! {
         prop_assert!(!matches!(status, MpcStatus::Expired | MpcStatus::ShiftedPrevious), "{status:?}");
         prop_assert_eq!(status.has_plan(), backup.plan().is_some());
         if let Some(plan) = backup.plan() {
-            check_plan(&s, plan, t, &x, &bounds, backup.schedule.backup_horizon(t))?;
+            check_plan(&s, plan, t, &x, &bounds, plan_horizon(&backup, status, t))?;
         }
         // A warm-started second solve a little later is again a feasible rollout.
         if status.has_plan() {
@@ -208,7 +217,7 @@ proptest! {
             s.plant.step(&x, backup.plan().unwrap().input(0), 0.01, &mut x2);
             let status2 = backup.solve(&s.plant, &x2, t2, &s.always, &bounds);
             prop_assert!(status2.has_plan(), "{status2:?}");
-            check_plan(&s, backup.plan().unwrap(), t2, &x2, &bounds, backup.schedule.backup_horizon(t2))?;
+            check_plan(&s, backup.plan().unwrap(), t2, &x2, &bounds, plan_horizon(&backup, status2, t2))?;
         }
     }
 }
@@ -233,7 +242,7 @@ proptest! {
         let status = backup.solve(&s.plant, &x, t, &s.always, &bounds);
         prop_assert_eq!(status.has_plan(), backup.plan().is_some());
         if let Some(plan) = backup.plan() {
-            check_plan(&s, plan, t, &x, &bounds, backup.schedule.backup_horizon(t))?;
+            check_plan(&s, plan, t, &x, &bounds, plan_horizon(&backup, status, t))?;
         }
     }
 }

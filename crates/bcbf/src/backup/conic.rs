@@ -6,7 +6,8 @@
 //! concave term exactly (a rotated second-order cone for a ball, linear rows for a box) and replaces
 //! every convex term by its linearization at the previous plan, which is a lower bound of it. The
 //! convex program's feasible set then lies inside the true one (the convex–concave procedure), so
-//! every iterate of the sequential scheme satisfies the true constraints.
+//! every iterate of the sequential scheme satisfies the true constraints. Expression predicates, whose
+//! curvature is not known, are linearized too, without that guarantee.
 
 use crate::spec::{Predicate, Shape};
 use clarabel::algebra::CscMatrix;
@@ -42,6 +43,16 @@ impl Affine {
         out.add_scaled(e, c);
         out
     }
+}
+
+/// The curvature of a term `coef · h_μ` in the state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Curvature {
+    Affine,
+    Concave,
+    Convex,
+    /// An expression predicate: linearized, with no lower-bound guarantee.
+    Unknown,
 }
 
 /// The state at one node of a horizon: either fixed numbers (the measured `x₀`) or variables.
@@ -82,10 +93,25 @@ pub struct PredicateTerm<'a> {
 impl PredicateTerm<'_> {
     /// Whether `coef · h_μ` is concave and not affine, so that it is kept exactly.
     fn is_strictly_concave(&self) -> bool {
+        matches!(self.node, NodeState::Variables(_)) && self.curvature() == Curvature::Concave
+    }
+
+    /// Whether this term is replaced by its linearization: a convex term, or an expression whose
+    /// curvature is unknown, at a variable node.
+    fn is_linearized(&self) -> bool {
+        matches!(self.node, NodeState::Variables(_))
+            && matches!(self.curvature(), Curvature::Convex | Curvature::Unknown)
+    }
+
+    /// The curvature of `coef · h_μ` in the state.
+    fn curvature(&self) -> Curvature {
         let sigma = self.coef * self.predicate.side().sign();
-        !matches!(self.predicate.shape(), Shape::HalfPlane { .. })
-            && sigma > 0.0
-            && matches!(self.node, NodeState::Variables(_))
+        match self.predicate.shape() {
+            Shape::HalfPlane { .. } => Curvature::Affine,
+            Shape::Expression { .. } => Curvature::Unknown,
+            Shape::Ball { .. } | Shape::Box { .. } if sigma > 0.0 => Curvature::Concave,
+            Shape::Ball { .. } | Shape::Box { .. } => Curvature::Convex,
+        }
     }
 
     /// `coef · h_μ` exactly if it is affine or the node is fixed, else its linearization at `x̄`.
@@ -230,12 +256,7 @@ impl ConicProgram {
 
     /// Whether any term of a constraint would be linearized (a convex term at a variable node).
     pub fn has_linearized_term(terms: &[PredicateTerm<'_>]) -> bool {
-        terms.iter().any(|t| {
-            let sigma = t.coef * t.predicate.side().sign();
-            matches!(t.node, NodeState::Variables(_))
-                && sigma < 0.0
-                && !matches!(t.predicate.shape(), Shape::HalfPlane { .. })
-        })
+        terms.iter().any(PredicateTerm::is_linearized)
     }
 
     /// `Σ terms + rest ≥ 0`, modelled as the module docs describe.
@@ -291,7 +312,9 @@ impl ConicProgram {
                     self.non_negative(hi);
                 }
             }
-            Shape::HalfPlane { .. } => unreachable!("half-planes are affine"),
+            Shape::HalfPlane { .. } | Shape::Expression { .. } => {
+                unreachable!("only concave balls and boxes are kept exactly")
+            }
         }
     }
 

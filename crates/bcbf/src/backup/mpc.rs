@@ -47,6 +47,13 @@ const SLACK_WEIGHT: f64 = 1e4;
 /// recovery plan gives up reach before it gives up the Always constraints.
 const TERMINAL_SLACK_WEIGHT: f64 = 1e3;
 
+/// How far below 0 the rolled-out plan's terminal `h_ψ` may be and still count as reaching.
+const TERMINAL_TOLERANCE: f64 = 1e-6;
+
+/// The first trust-region radius, as a fraction of each input's range (halved every iteration);
+/// used only for problems with expression predicates.
+const TRUST_START: f64 = 0.5;
+
 /// Largest slack for which an iterate counts as satisfying its Always constraints.
 const SLACK_TOLERANCE: f64 = 1e-7;
 
@@ -159,6 +166,7 @@ pub struct MpcBackup {
     recovering: bool,
     soft_terminal: bool,
     relax: bool,
+    trust: f64,
     work: RolloutWork,
     a: DMatrix<f64>,
     b: DMatrix<f64>,
@@ -195,6 +203,7 @@ impl MpcBackup {
             recovering: false,
             soft_terminal: false,
             relax: false,
+            trust: f64::INFINITY,
             work: RolloutWork::new(n, m),
             a: DMatrix::zeros(n, n),
             b: DMatrix::zeros(n, m),
@@ -314,10 +323,16 @@ impl MpcBackup {
             feasible: false,
             converged: false,
         };
+        self.trust = if self.has_unknown_curvature(p.always) {
+            TRUST_START
+        } else {
+            f64::INFINITY
+        };
         for _ in 0..self.settings.scp_iterations {
             let Some(slack) = self.convex_step(p) else {
                 break;
             };
+            self.trust *= 0.5;
             outcome.solves += 1;
             let moved = self
                 .candidate
@@ -333,6 +348,17 @@ impl MpcBackup {
             }
         }
         outcome
+    }
+
+    /// Whether the target or an Always part holds an expression predicate, whose linearization has
+    /// no curvature guarantee: then every iteration is confined to a shrinking trust region.
+    fn has_unknown_curvature(&self, always: &AlwaysSet) -> bool {
+        let expression = |mu: &Predicate| matches!(mu.shape(), Shape::Expression { .. });
+        self.target.literals().iter().any(expression)
+            || always
+                .parts()
+                .iter()
+                .any(|part| part.formula.literals().iter().any(expression))
     }
 
     /// The cold start's linearization point: inputs at zero where zero is admissible (else the
@@ -386,7 +412,18 @@ impl MpcBackup {
         }
         self.candidate.start_time = t;
         self.candidate.rollout(plant, x, dt, &mut self.work);
-        Some(self.slacks.iter().map(|&i| sol.z[i]).fold(0.0, f64::max))
+        let slack = self.slacks.iter().map(|&i| sol.z[i]).fold(0.0, f64::max);
+        // The rolled-out plan must truly reach the target (a linearized reach constraint can hold
+        // while the true one does not); a recovery plan is exempt.
+        let kappa = self.settings.kappa;
+        let h = self.target.smooth_value(
+            self.candidate.terminal(),
+            kappa,
+            &mut self.grad,
+            &mut self.scratch,
+        );
+        let reaches = self.soft_terminal || h >= -TERMINAL_TOLERANCE;
+        Some(if reaches { slack } else { f64::INFINITY })
     }
 
     /// Builds the convex subproblem around `self.iterate`.
@@ -462,6 +499,17 @@ impl MpcBackup {
                 let mut hi = Affine::scaled(&u, -1.0);
                 hi.constant += bounds.upper[j];
                 prog.non_negative(hi);
+                if self.trust.is_finite() {
+                    // Trust region |π_kj − π̄_kj| ≤ trust · (upper − lower).
+                    let radius = self.trust * (bounds.upper[j] - bounds.lower[j]);
+                    let centre = lin.input(k)[j];
+                    let mut below = u.clone();
+                    below.constant += radius - centre;
+                    prog.non_negative(below);
+                    let mut above = Affine::scaled(&u, -1.0);
+                    above.constant += radius + centre;
+                    prog.non_negative(above);
+                }
             }
         }
         // Robustness epigraph s_k ≤ h_μ(x_k) and the terminal reach constraint (17e).

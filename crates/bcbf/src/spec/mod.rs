@@ -13,6 +13,10 @@
 //! Tasks are built with [`TaskBuilder`], which resolves component names against the plant's state
 //! names and validates every number.
 
+pub mod expr;
+
+use expr::{Expr, Type};
+use num_dual::Dual64;
 use std::fmt;
 
 /// Errors in building a predicate, formula or task.
@@ -36,6 +40,9 @@ pub enum SpecError {
         /// Entries expected.
         expected: usize,
     },
+    /// An expression predicate is ill-typed.
+    #[error("{0}")]
+    Expression(String),
     /// A number is out of its valid range.
     #[error("{what} must be {must}, got {value}")]
     Range {
@@ -98,6 +105,50 @@ pub enum Shape {
         /// Offset `d`.
         offset: f64,
     },
+    /// Any comparison of two scalar expressions of the components, `lhs ⋈ rhs`:
+    /// `h_inside = lhs − rhs` for `>=`/`>`, `rhs − lhs` for `<=`/`<`. Its gradient is exact (forward-mode
+    /// automatic differentiation); the MPC linearizes it.
+    Expression {
+        /// Left-hand side.
+        lhs: Expr,
+        /// The comparison.
+        op: Comparison,
+        /// Right-hand side.
+        rhs: Expr,
+    },
+}
+
+/// The comparison of an expression predicate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Comparison {
+    /// `lhs >= rhs`: `h = lhs − rhs`.
+    Ge,
+    /// `lhs > rhs`: `h = lhs − rhs`; on sampled signals the same as `>=`.
+    Gt,
+    /// `lhs <= rhs`: `h = rhs − lhs`.
+    Le,
+    /// `lhs < rhs`: `h = rhs − lhs`; on sampled signals the same as `<=`.
+    Lt,
+}
+
+impl Comparison {
+    /// The operator as written.
+    pub fn symbol(self) -> &'static str {
+        match self {
+            Comparison::Ge => ">=",
+            Comparison::Gt => ">",
+            Comparison::Le => "<=",
+            Comparison::Lt => "<",
+        }
+    }
+
+    /// `+1` when `h = lhs − rhs`, `−1` when `h = rhs − lhs`.
+    pub fn sign(self) -> f64 {
+        match self {
+            Comparison::Ge | Comparison::Gt => 1.0,
+            Comparison::Le | Comparison::Lt => -1.0,
+        }
+    }
 }
 
 /// An atomic predicate `μ`: a shape over named state components and the side that satisfies it.
@@ -170,6 +221,16 @@ impl Predicate {
             offset,
         };
         Self::new(components, shape, Side::Inside)
+    }
+
+    /// `lhs ⋈ rhs` over the named components; `Var(k)` in the expressions is component `k`.
+    pub fn expression<S: AsRef<str>>(
+        components: &[S],
+        lhs: Expr,
+        op: Comparison,
+        rhs: Expr,
+    ) -> Self {
+        Self::new(components, Shape::Expression { lhs, op, rhs }, Side::Inside)
     }
 
     /// The negation `¬μ`, with `h_¬μ = −h_μ`.
@@ -272,6 +333,25 @@ impl Predicate {
                             must: "greater than the lower corner",
                             value: *u,
                         });
+                    }
+                }
+            }
+            Shape::Expression { lhs, rhs, .. } => {
+                for (side, e) in [("left-hand side", lhs), ("right-hand side", rhs)] {
+                    match e.check() {
+                        Ok(Type::Scalar) => {}
+                        Ok(t) => {
+                            return Err(SpecError::Expression(format!(
+                                "the {side} of a comparison must be a number, got {t}"
+                            )))
+                        }
+                        Err(e) => return Err(SpecError::Expression(e.message)),
+                    }
+                    if e.slots() > d {
+                        return Err(SpecError::Expression(format!(
+                            "the {side} uses component slot {} but the predicate has {d} components",
+                            e.slots() - 1
+                        )));
                     }
                 }
             }
@@ -403,6 +483,36 @@ impl Predicate {
                 }
                 best
             }
+            Shape::Expression { lhs, op, rhs } => {
+                let sign = op.sign();
+                let read = |k: usize| x[idx[k]];
+                let value =
+                    |l: &Expr, r: &Expr| sign * (l.value(&read).scalar() - r.value(&read).scalar());
+                match grad {
+                    None => value(lhs, rhs),
+                    Some(g) => {
+                        // One forward pass with a dual number per component: exact derivatives.
+                        let mut v = f64::NAN;
+                        for (k, &i) in idx.iter().enumerate() {
+                            let seeded = |s: usize| {
+                                if s == k {
+                                    Dual64::new(x[idx[s]], 1.0)
+                                } else {
+                                    Dual64::from(x[idx[s]])
+                                }
+                            };
+                            let d =
+                                (lhs.eval(&seeded).scalar() - rhs.eval(&seeded).scalar()) * sign;
+                            v = d.re;
+                            g[i] += d.eps;
+                        }
+                        if idx.is_empty() {
+                            v = value(lhs, rhs);
+                        }
+                        v
+                    }
+                }
+            }
             Shape::HalfPlane { normal, offset } => {
                 let mut v = *offset;
                 for (k, &i) in idx.iter().enumerate() {
@@ -442,6 +552,19 @@ impl fmt::Display for Predicate {
                     "outside"
                 };
                 write!(f, "({q}) {word} box [{}]..[{}]", vec(lower), vec(upper))
+            }
+            (Shape::Expression { lhs, op, rhs }, side) => {
+                let names = &self.components;
+                let text = format!(
+                    "{} {} {}",
+                    lhs.display(names),
+                    op.symbol(),
+                    rhs.display(names)
+                );
+                match side {
+                    Side::Inside => write!(f, "{text}"),
+                    Side::Outside => write!(f, "!({text})"),
+                }
             }
             (Shape::HalfPlane { normal, offset }, Side::Inside) => {
                 write!(f, "[{}]·({q}) ≤ {offset}", vec(normal))
