@@ -17,7 +17,8 @@
 //! The modules follow the method: [`spec`] (predicates, formulas, tasks), [`dynamics`] (plants),
 //! [`barrier`] (`h_G`), [`backup`] (MPC and braking backups), [`sensitivity`] (`S_k`), [`filter`]
 //! (the QP and the per-step controller), [`fallback`] (what happens when a problem is infeasible),
-//! [`sim`] (the closed loop), [`monitor`] (independent verification) and [`scenario`] (TOML files).
+//! [`sim`] (the closed loop), [`monitor`] (independent verification), [`scenario`] (TOML files)
+//! and [`lang`] (the task language: parser, compiler and printer).
 //!
 //! ```
 //! use bcbf::dynamics::DoubleIntegrator;
@@ -47,6 +48,7 @@ pub mod barrier;
 pub mod dynamics;
 pub mod fallback;
 pub mod filter;
+pub mod lang;
 pub mod monitor;
 pub mod scenario;
 pub mod sensitivity;
