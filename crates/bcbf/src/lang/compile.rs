@@ -550,6 +550,13 @@ impl<'a> Compiler<'a> {
         let at = n.span.start;
         match &n.kind {
             Kind::Num(v) => Ok(Expr::Num(*v)),
+            Kind::Paren(inner) if is_formula(&unparen(inner).kind) => Err(self.err(
+                at,
+                format!(
+                    "`{}` is a formula, but a number is expected here",
+                    self.src(&n.span)
+                ),
+            )),
             Kind::Paren(inner) => self.expr(inner, slots),
             Kind::Neg(inner) => match inner.kind {
                 Kind::Num(v) => Ok(Expr::Num(-v)),
@@ -667,6 +674,20 @@ impl<'a> Compiler<'a> {
             )),
         }
     }
+}
+
+fn is_formula(kind: &Kind) -> bool {
+    matches!(
+        kind,
+        Kind::Cmp { .. }
+            | Kind::Not(_)
+            | Kind::And(_)
+            | Kind::Or { .. }
+            | Kind::Until { .. }
+            | Kind::Temporal { .. }
+            | Kind::True
+            | Kind::False
+    )
 }
 
 fn unparen(n: &Node) -> &Node {

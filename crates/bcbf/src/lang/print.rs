@@ -47,7 +47,27 @@ fn bin(op: BinOp, a: Expr, b: Expr) -> Expr {
 
 fn show(e: &Expr, names: &[String]) -> String {
     // `Expr::display` spaces every binary operator; powers read better tight (`x^2`).
-    e.display(names).to_string().replace(" ^ ", "^")
+    without_negative_zero(e)
+        .display(names)
+        .to_string()
+        .replace(" ^ ", "^")
+}
+
+/// `Expr::display` prints `-0.0` as `-0` without parentheses, which re-parses as a negation
+/// (`-0^2` is `-(0^2)`); `0.0 == -0.0`, so printing it as `0` keeps the round trip exact.
+fn without_negative_zero(e: &Expr) -> Expr {
+    match e {
+        Expr::Num(c) if *c == 0.0 => Expr::Num(0.0),
+        Expr::Num(_) | Expr::Var(_) => e.clone(),
+        Expr::Vector(items) => Expr::Vector(items.iter().map(without_negative_zero).collect()),
+        Expr::Call(f, args) => Expr::Call(*f, args.iter().map(without_negative_zero).collect()),
+        Expr::Neg(inner) => Expr::Neg(Box::new(without_negative_zero(inner))),
+        Expr::Bin(op, a, b) => Expr::Bin(
+            *op,
+            Box::new(without_negative_zero(a)),
+            Box::new(without_negative_zero(b)),
+        ),
+    }
 }
 
 /// Prints one predicate as a comparison.

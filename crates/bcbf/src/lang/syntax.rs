@@ -12,7 +12,7 @@ use std::ops::Range;
 use winnow::ascii::{digit0, digit1};
 use winnow::combinator::{alt, cut_err, eof, opt, peek, preceded, repeat};
 use winnow::error::{AddContext, ErrMode, ModalResult, ParserError};
-use winnow::stream::{LocatingSlice, Location, Offset, Stateful, Stream};
+use winnow::stream::{LocatingSlice, Location, Stateful, Stream};
 use winnow::token::{literal, one_of, take_while};
 use winnow::Parser;
 
@@ -118,9 +118,11 @@ impl<'a> AddContext<In<'a>, &'static str> for Fail {
         token_start: &<In<'a> as Stream>::Checkpoint,
         context: &'static str,
     ) -> Self {
-        let start = input
-            .current_token_start()
-            .saturating_sub(input.offset_from(token_start));
+        // Where the labelled parser started, past any whitespace it skipped first.
+        let mut probe = *input;
+        probe.reset(token_start);
+        let rest: &str = &probe;
+        let start = probe.current_token_start() + leading_space(rest);
         if self.message.is_none() && self.offset <= start {
             self.offset = start;
             self.expected = vec![context.to_string()];
@@ -290,6 +292,18 @@ fn program(i: &mut In<'_>) -> PResult<Program> {
         .context("`&` or the end of the input")
         .parse_next(i)?;
     Ok(Program { lets, body })
+}
+
+/// The length of the whitespace and comments at the start of `text`.
+fn leading_space(text: &str) -> usize {
+    let mut rest = text;
+    loop {
+        let trimmed = rest.trim_start();
+        match trimmed.strip_prefix('#') {
+            Some(comment) => rest = comment.find('\n').map_or("", |k| &comment[k..]),
+            None => return text.len() - trimmed.len(),
+        }
+    }
 }
 
 /// Whitespace and `#` comments to the end of the line.
@@ -538,11 +552,12 @@ fn interval(i: &mut In<'_>) -> PResult<Interval> {
     let lo = bound.parse_next(i)?;
     cut_err(tok(",")).parse_next(i)?;
     let hi = bound.parse_next(i)?;
-    let lead = opt(preceded(
-        (tok(";"), cut_err(keyword(&["lead"]).context("`lead`"))),
+    let lead = opt((
+        preceded(tok(";"), cut_err(keyword(&["lead"]).context("`lead`"))),
         preceded(cut_err(tok("=")), cut_err(number)),
     ))
-    .parse_next(i)?;
+    .parse_next(i)?
+    .map(|((_, word), (v, _))| (v, word));
     let close = cut_err(alt((
         tok("]").map(|s| (']', s)),
         tok(")").map(|s| (')', s)),
