@@ -347,7 +347,7 @@ fn free_expressions_use_state_order() {
     let names = STATES.map(String::from);
     assert_eq!(
         e.display(&names).to_string(),
-        "((-2) * vx + sin(px)) + norm([px, py])"
+        "(-2) * vx + sin(px) + norm([px, py])"
     );
     assert_eq!(
         e.value(&|k| [1.0, 0.0, 3.0, 0.0][k]).scalar(),

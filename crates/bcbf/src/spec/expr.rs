@@ -3,7 +3,7 @@
 //! An [`Expr`] refers to the predicate's components by slot (`Var(k)` is the predicate's `k`-th
 //! component). Values are scalars or short vectors (at most [`MAX_VECTOR`] entries). The evaluator is
 //! generic over [`DualNum`], so one code path gives the value (`f64`) and, by one forward pass per
-//! component with [`Dual64`], the exact gradient — forward-mode automatic differentiation without
+//! component with `num_dual::Dual64`, the exact gradient — forward-mode automatic differentiation without
 //! heap allocation.
 //!
 //! Non-smooth points, where the derivative of one side (or zero) is used: `abs` at 0 (derivative 0),
@@ -456,7 +456,7 @@ impl Shown<'_> {
     fn write(&self, e: &Expr, f: &mut fmt::Formatter<'_>, parent: u8) -> fmt::Result {
         match e {
             Expr::Num(c) => {
-                if *c < 0.0 && parent > 0 {
+                if c.is_sign_negative() && parent > 0 {
                     write!(f, "({c})")
                 } else {
                     write!(f, "{c}")
@@ -489,7 +489,8 @@ impl Shown<'_> {
             }
             Expr::Bin(op, a, b) => {
                 let p = op.precedence();
-                let paren = p < parent || (p == parent && p != 3);
+                // The operand slots already carry associativity (see `lp`, `rp` below).
+                let paren = p < parent;
                 if paren {
                     write!(f, "(")?;
                 }
