@@ -1,9 +1,10 @@
 //! `bcbf`: simulate a scenario under the backup-CBF safety filter, verify it with the monitor, and
-//! write the trajectory, the backup trajectories and a summary.
+//! write the trajectory, the backup trajectories, a summary, the figures and an HTML report.
 //!
 //! Exit status: 0 when the run completed and the monitor says the task holds, 1 when it completed
 //! and the task is violated, 2 on bad input or an internal failure.
 
+mod figures;
 mod output;
 mod summary;
 
@@ -42,6 +43,13 @@ enum Command {
         /// Print only the verdict line.
         #[arg(long)]
         quiet: bool,
+        /// Do not draw the figures (SVG and PNG) nor report.html.
+        #[arg(long)]
+        no_plots: bool,
+        /// Draw the backup trajectories of every K-th control step in backups.svg/.png.
+        #[arg(long, value_name = "K", default_value_t = 5,
+              value_parser = clap::value_parser!(u64).range(1..))]
+        backup_every: u64,
     },
 }
 
@@ -53,7 +61,17 @@ fn main() -> ExitCode {
             out,
             set,
             quiet,
-        } => match run(scenario, &out, &set, quiet) {
+            no_plots,
+            backup_every,
+        } => match run(
+            scenario,
+            &out,
+            &set,
+            quiet,
+            (!no_plots).then_some(Plots {
+                backup_every: usize::try_from(backup_every).unwrap_or(usize::MAX),
+            }),
+        ) {
             Ok(true) => ExitCode::from(0),
             Ok(false) => ExitCode::from(1),
             Err(e) => {
@@ -64,8 +82,19 @@ fn main() -> ExitCode {
     }
 }
 
+/// What to draw after the data files are written.
+struct Plots {
+    backup_every: usize,
+}
+
 /// Runs a scenario; `Ok(satisfied)` when it completed.
-fn run(path: Option<PathBuf>, out: &std::path::Path, set: &[String], quiet: bool) -> Result<bool> {
+fn run(
+    path: Option<PathBuf>,
+    out: &std::path::Path,
+    set: &[String],
+    quiet: bool,
+    plots: Option<Plots>,
+) -> Result<bool> {
     let scenario = match &path {
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -108,6 +137,17 @@ fn run(path: Option<PathBuf>, out: &std::path::Path, set: &[String], quiet: bool
         println!("{}", summary::verdict_line(&verdict));
     } else {
         print!("{}", summary::human(&scenario, &run, &verdict, out));
+    }
+    if let Some(plots) = plots {
+        let data = bcbf_plot::RunData {
+            name: &scenario.name,
+            task: &scenario.task,
+            run: &run,
+            verdict: &verdict,
+            bounds: &scenario.bounds,
+            position: plant.position(),
+        };
+        figures::write(out, &data, &json, plots.backup_every, quiet);
     }
     Ok(verdict.satisfied)
 }

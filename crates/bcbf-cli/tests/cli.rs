@@ -90,6 +90,70 @@ fn default_run_is_the_satisfied_paper_scenario() {
     let printed = String::from_utf8_lossy(&o.stdout);
     assert!(printed.contains("satisfied"), "{printed}");
     assert!(printed.contains("reached at t ="), "{printed}");
+    for figure in ["trajectory", "backups", "inputs", "barriers"] {
+        for ext in ["svg", "png"] {
+            let f = out.join(format!("{figure}.{ext}"));
+            assert!(f.is_file(), "{} not written", f.display());
+        }
+    }
+    let report = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(report.contains("id=\"time-slider\""));
+    assert!(printed.contains("report.html"), "{printed}");
+    assert!(stderr(&o).is_empty(), "stderr: {}", stderr(&o));
+}
+
+/// `--no-plots` writes the data files and nothing else; a plotting failure (a directory where a
+/// figure file should go) is a warning on stderr, the run's data files and the other figures are
+/// still written, and the exit status is the run's own.
+#[test]
+fn plots_are_optional_and_never_fail_a_run() {
+    let plain = temp_dir("no-plots");
+    let o = bcbf(&["run", "--out", plain.to_str().unwrap(), "--no-plots"]);
+    assert_eq!(o.status.code(), Some(0), "stderr: {}", stderr(&o));
+    let mut names: Vec<String> = std::fs::read_dir(&plain)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["backups.csv", "steps.csv", "summary.json", "trajectory.csv"]
+    );
+
+    let blocked = temp_dir("blocked");
+    std::fs::create_dir_all(blocked.join("trajectory.png")).unwrap();
+    std::fs::create_dir_all(blocked.join("report.html")).unwrap();
+    let o = bcbf(&[
+        "run",
+        "--out",
+        blocked.to_str().unwrap(),
+        "--quiet",
+        "--backup-every",
+        "20",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "stderr: {}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("bcbf: warning:")
+            && err.contains("trajectory.png")
+            && err.contains("report.html"),
+        "{err}"
+    );
+    for f in [
+        "trajectory.csv",
+        "backups.csv",
+        "steps.csv",
+        "summary.json",
+        "trajectory.svg",
+        "inputs.png",
+    ] {
+        assert!(blocked.join(f).is_file(), "{f} not written");
+    }
+    let backups = std::fs::read_to_string(blocked.join("backups.svg")).unwrap();
+    assert!(backups.contains("data-step=\"20\"") && !backups.contains("data-step=\"5\""));
+
+    let o = bcbf(&["run", "--backup-every", "0"]);
+    assert_eq!(o.status.code(), Some(2));
 }
 
 /// The scenario file on disk gives the same run as the built-in default.
