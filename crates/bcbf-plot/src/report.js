@@ -19,13 +19,21 @@
     label.textContent = "t = " + data.times[k].toFixed(3) + " s";
     while (layer.firstChild) layer.removeChild(layer.firstChild);
     for (const b of data.backups[k] || []) {
-      const line = document.createElementNS(NS, "polyline");
       const pts = [];
       for (let i = 0; i + 1 < b.points.length; i += 2) pts.push(b.points[i] + "," + b.points[i + 1]);
+      const halo = document.createElementNS(NS, "polyline");
+      halo.setAttribute("points", pts.join(" "));
+      halo.setAttribute("fill", "none");
+      halo.setAttribute("stroke", "#fff");
+      halo.setAttribute("stroke-width", "7");
+      halo.setAttribute("stroke-linejoin", "round");
+      layer.appendChild(halo);
+      const line = document.createElementNS(NS, "polyline");
       line.setAttribute("points", pts.join(" "));
       line.setAttribute("fill", "none");
       line.setAttribute("stroke", b.color);
-      line.setAttribute("stroke-width", "3");
+      line.setAttribute("stroke-width", "3.5");
+      line.setAttribute("stroke-linejoin", "round");
       line.setAttribute("stroke-dasharray", b.part === null ? "6 4" : "none");
       line.setAttribute("class", "anim-backup");
       line.setAttribute("data-part", b.part === null ? "brake" : String(b.part));
@@ -37,6 +45,8 @@
         end.setAttribute("cy", b.points[n - 1]);
         end.setAttribute("r", "5");
         end.setAttribute("fill", b.color);
+        end.setAttribute("stroke", "#111");
+        end.setAttribute("stroke-width", "1.5");
         layer.appendChild(end);
       }
     }
