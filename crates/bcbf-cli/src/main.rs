@@ -7,6 +7,7 @@
 mod figures;
 mod output;
 mod summary;
+mod trace;
 
 use anyhow::{Context, Result};
 use bcbf::filter::SafetyFilter;
@@ -34,7 +35,8 @@ enum Command {
     Run {
         /// Scenario file (TOML); without it the built-in paper scenario runs.
         scenario: Option<PathBuf>,
-        /// Output directory for trajectory.csv, backups.csv, steps.csv and summary.json.
+        /// Output directory for trajectory.csv, backups.csv, steps.csv, samples.csv, summary.json,
+        /// the figures and report.html.
         #[arg(long, default_value = "bcbf-out")]
         out: PathBuf,
         /// Override a scenario field by its dotted TOML path, e.g. `--set input.upper=[10,10]`.
@@ -50,6 +52,25 @@ enum Command {
         #[arg(long, value_name = "K", default_value_t = 5,
               value_parser = clap::value_parser!(u64).range(1..))]
         backup_every: u64,
+    },
+    /// Evaluate a task on a recorded trace (CSV with a column `t` and one per variable).
+    Monitor {
+        /// The trace; columns not used by the task are ignored, samples may be uneven.
+        trace: PathBuf,
+        /// The task in the task language, e.g. `G[0,6] (norm(p - [5,2])^2 >= 1.5^2)`; its variables
+        /// are the trace's columns, and `p`/`v` stack `px, py[, pz]`/`vx, vy[, vz]` where present.
+        #[arg(
+            long,
+            conflicts_with = "scenario",
+            required_unless_present = "scenario"
+        )]
+        task: Option<String>,
+        /// Take the task (and its variables) from a scenario file instead.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Print the verdict as JSON.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -79,7 +100,80 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        Command::Monitor {
+            trace,
+            task,
+            scenario,
+            json,
+        } => match monitor_trace(&trace, task, scenario, json) {
+            Ok(true) => ExitCode::from(0),
+            Ok(false) => ExitCode::from(1),
+            Err(e) => {
+                eprintln!("bcbf: error: {e:#}");
+                ExitCode::from(2)
+            }
+        },
     }
+}
+
+/// `bcbf monitor`: `Ok(satisfied)` when the trace could be judged.
+fn monitor_trace(
+    path: &std::path::Path,
+    task: Option<String>,
+    scenario: Option<PathBuf>,
+    json: bool,
+) -> Result<bool> {
+    let trace = trace::Trace::read(path)?;
+    let task = match (task, scenario) {
+        (Some(text), _) => {
+            let columns = trace.columns();
+            let mut vars = bcbf::lang::Variables::states(&columns);
+            for (name, axes) in [("p", ["px", "py", "pz"]), ("v", ["vx", "vy", "vz"])] {
+                let present: Vec<&str> = axes
+                    .iter()
+                    .copied()
+                    .take_while(|a| columns.iter().any(|c| c == a))
+                    .collect();
+                if present.len() >= 2 && !columns.iter().any(|c| c == name) {
+                    vars = vars.with_vector(name, &present);
+                }
+            }
+            bcbf::lang::parse_task(&text, &vars).map_err(|e| anyhow::anyhow!("--task: {e}"))?
+        }
+        (None, Some(file)) => {
+            let text = std::fs::read_to_string(&file)
+                .with_context(|| format!("cannot read scenario {}", file.display()))?;
+            Scenario::from_toml::<&str>(&text, &file.display().to_string(), &[])?.task
+        }
+        (None, None) => anyhow::bail!("give the task with --task TEXT or --scenario FILE"),
+    };
+    let names = task.state_names().to_vec();
+    let used: Vec<bool> = names
+        .iter()
+        .map(|n| {
+            task.parts().iter().any(|p| {
+                p.formula
+                    .literals()
+                    .iter()
+                    .any(|mu| mu.components().contains(n))
+            })
+        })
+        .collect();
+    let states = trace.states(&names, &used)?;
+    let verdict = monitor::evaluate(&task, &trace.times, &states)
+        .with_context(|| format!("monitoring {}", path.display()))?;
+    if json {
+        let text = serde_json::to_string_pretty(&summary::verdict_json(
+            &task,
+            &verdict,
+            trace.times.len(),
+        ))
+        .context("serializing the verdict")?;
+        println!("{text}");
+    } else {
+        print!("{}", summary::verdict_human(&task, &verdict));
+    }
+    Ok(verdict.satisfied)
 }
 
 /// What to draw after the data files are written.
@@ -129,6 +223,7 @@ fn run(
         .map(|(i, p)| (i, p.op == bcbf::spec::Temporal::Eventually))
         .collect();
     output::write_steps(&out.join("steps.csv"), &run, &parts)?;
+    output::write_samples(&out.join("samples.csv"), &run)?;
     let json = summary::json(&scenario, &run, &verdict);
     let text = serde_json::to_string_pretty(&json).context("serializing the summary")?;
     std::fs::write(out.join("summary.json"), text + "\n")

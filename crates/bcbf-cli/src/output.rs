@@ -124,3 +124,23 @@ pub fn write_steps(path: &Path, run: &Run, parts: &[(usize, bool)]) -> Result<()
     w.flush()
         .with_context(|| format!("cannot write {}", path.display()))
 }
+
+/// `samples.csv`: `t` and the state at every plant integration substep — the samples the run's
+/// own monitor judged, so that `bcbf monitor` on this file reproduces `summary.json` exactly.
+pub fn write_samples(path: &Path, run: &Run) -> Result<()> {
+    let mut w =
+        csv::Writer::from_path(path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut header = vec!["t".to_string()];
+    header.extend(run.state_names.iter().cloned());
+    w.write_record(&header)?;
+    let n = run.state_names.len();
+    for (t, x) in run.sample_times.iter().zip(run.samples.chunks(n)) {
+        let row: Vec<String> = std::iter::once(*t)
+            .chain(x.iter().copied())
+            .map(|v| v.to_string())
+            .collect();
+        w.write_record(&row)?;
+    }
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))
+}

@@ -3,7 +3,7 @@
 use bcbf::monitor::Verdict;
 use bcbf::scenario::Scenario;
 use bcbf::sim::Run;
-use bcbf::spec::Temporal;
+use bcbf::spec::{Task, Temporal};
 use serde_json::{json, Value};
 use std::fmt::Write;
 use std::path::Path;
@@ -29,13 +29,14 @@ fn num(v: f64) -> Value {
     }
 }
 
-/// The content of `summary.json`.
-pub fn json(scenario: &Scenario, run: &Run, verdict: &Verdict) -> Value {
-    let parts: Vec<Value> = verdict
+/// Per part: kind, interval, formula, robustness, satisfaction, the time of the sample that decides
+/// the robustness (the worst for G, the best for F), and `reach_time` (F) or `min_h` (G).
+fn parts_json(task: &Task, verdict: &Verdict) -> Vec<Value> {
+    verdict
         .parts
         .iter()
         .map(|p| {
-            let part = &scenario.task.parts()[p.part];
+            let part = &task.parts()[p.part];
             let mut o = json!({
                 "part": p.part + 1,
                 "kind": part.op.name(),
@@ -44,6 +45,7 @@ pub fn json(scenario: &Scenario, run: &Run, verdict: &Verdict) -> Value {
                 "robustness": num(p.robustness),
                 "satisfied": p.satisfied,
                 "critical_time": p.critical_time,
+                "critical_value": num(p.robustness),
             });
             match p.op {
                 Temporal::Eventually => {
@@ -53,7 +55,23 @@ pub fn json(scenario: &Scenario, run: &Run, verdict: &Verdict) -> Value {
             }
             o
         })
-        .collect();
+        .collect()
+}
+
+/// The verdict of `bcbf monitor --json`.
+pub fn verdict_json(task: &Task, verdict: &Verdict, samples: usize) -> Value {
+    json!({
+        "task": task.to_string(),
+        "satisfied": verdict.satisfied,
+        "robustness": num(verdict.robustness),
+        "parts": parts_json(task, verdict),
+        "samples": samples,
+    })
+}
+
+/// The content of `summary.json`.
+pub fn json(scenario: &Scenario, run: &Run, verdict: &Verdict) -> Value {
+    let parts = parts_json(&scenario.task, verdict);
     let fallbacks: serde_json::Map<String, Value> = run
         .fallbacks
         .entries()
@@ -106,8 +124,47 @@ pub fn human(scenario: &Scenario, run: &Run, verdict: &Verdict, out: &Path) -> S
     );
     let _ = writeln!(s, "task: {}", scenario.task);
     let _ = writeln!(s, "{}", verdict_line(verdict));
+    s.push_str(&part_lines(&scenario.task, verdict));
+    let events: Vec<String> = run
+        .fallbacks
+        .entries()
+        .iter()
+        .filter(|e| e.1 > 0)
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    let _ = writeln!(
+        s,
+        "fallbacks: {}",
+        if events.is_empty() {
+            "none".to_string()
+        } else {
+            events.join(", ")
+        }
+    );
+    let t = |v: &Value, k: &str| v[k]["median"].as_f64().unwrap_or(f64::NAN);
+    let timing = json(scenario, run, verdict)["timing_us"].clone();
+    let _ = writeln!(
+        s,
+        "time per step: median {:.0} µs (backup {:.0} µs, filter {:.0} µs), p95 {:.0} µs, max {:.0} µs",
+        t(&timing, "step"),
+        t(&timing, "backup"),
+        t(&timing, "filter"),
+        timing["step"]["p95"].as_f64().unwrap_or(f64::NAN),
+        timing["step"]["max"].as_f64().unwrap_or(f64::NAN),
+    );
+    let _ = writeln!(
+        s,
+        "wrote {}/{{trajectory.csv, backups.csv, steps.csv, samples.csv, summary.json}}",
+        out.display()
+    );
+    s
+}
+
+/// One line per part: its window, whether it holds, and its reach time or clearance.
+fn part_lines(task: &Task, verdict: &Verdict) -> String {
+    let mut s = String::new();
     for p in &verdict.parts {
-        let part = &scenario.task.parts()[p.part];
+        let part = &task.parts()[p.part];
         let head = format!(
             "  part {} {}[{}, {}]",
             p.part + 1,
@@ -142,37 +199,14 @@ pub fn human(scenario: &Scenario, run: &Run, verdict: &Verdict, out: &Path) -> S
             },
         }
     }
-    let events: Vec<String> = run
-        .fallbacks
-        .entries()
-        .iter()
-        .filter(|e| e.1 > 0)
-        .map(|(k, v)| format!("{k} {v}"))
-        .collect();
-    let _ = writeln!(
-        s,
-        "fallbacks: {}",
-        if events.is_empty() {
-            "none".to_string()
-        } else {
-            events.join(", ")
-        }
-    );
-    let t = |v: &Value, k: &str| v[k]["median"].as_f64().unwrap_or(f64::NAN);
-    let timing = json(scenario, run, verdict)["timing_us"].clone();
-    let _ = writeln!(
-        s,
-        "time per step: median {:.0} µs (backup {:.0} µs, filter {:.0} µs), p95 {:.0} µs, max {:.0} µs",
-        t(&timing, "step"),
-        t(&timing, "backup"),
-        t(&timing, "filter"),
-        timing["step"]["p95"].as_f64().unwrap_or(f64::NAN),
-        timing["step"]["max"].as_f64().unwrap_or(f64::NAN),
-    );
-    let _ = writeln!(
-        s,
-        "wrote {}/{{trajectory.csv, backups.csv, steps.csv, summary.json}}",
-        out.display()
-    );
     s
+}
+
+/// The printed verdict of `bcbf monitor`.
+pub fn verdict_human(task: &Task, verdict: &Verdict) -> String {
+    format!(
+        "task: {task}\n{}\n{}",
+        verdict_line(verdict),
+        part_lines(task, verdict)
+    )
 }

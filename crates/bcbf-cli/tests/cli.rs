@@ -117,7 +117,7 @@ fn plots_are_optional_and_never_fail_a_run() {
     names.sort();
     assert_eq!(
         names,
-        ["backups.csv", "steps.csv", "summary.json", "trajectory.csv"]
+        ["backups.csv", "samples.csv", "steps.csv", "summary.json", "trajectory.csv"]
     );
 
     let blocked = temp_dir("blocked");
@@ -385,4 +385,138 @@ fn bad_overrides_and_missing_files_exit_2() {
     let o = bcbf(&["run", "/nonexistent/scenario.toml"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("cannot read scenario /nonexistent/scenario.toml"));
+}
+
+/// `bcbf monitor` on the run's own samples reproduces the run's verdict and robustness (within
+/// 1e-9), and on the control-rate trajectory gives the same satisfaction.
+#[test]
+fn monitor_reproduces_the_run_summary() {
+    let out = temp_dir("monitor-run");
+    let o = bcbf(&[
+        "run",
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let s = summary(&out);
+    let samples = out.join("samples.csv");
+    let o = bcbf(&[
+        "monitor",
+        samples.to_str().unwrap(),
+        "--scenario",
+        paper_file().to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["satisfied"], s["satisfied"]);
+    let (a, b) = (
+        v["robustness"].as_f64().unwrap(),
+        s["robustness"].as_f64().unwrap(),
+    );
+    assert!((a - b).abs() <= 1e-9, "{a} vs {b}");
+    for (p, q) in v["parts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(s["parts"].as_array().unwrap())
+    {
+        let (a, b) = (
+            p["robustness"].as_f64().unwrap(),
+            q["robustness"].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() <= 1e-9, "part {}: {a} vs {b}", p["part"]);
+    }
+    let task = "G[0,6] (norm(p - [5,2])^2 >= 1.5^2) & F[0.2,3] (norm(p - [2,4])^2 <= 1) & F[3.2,6] (norm(p - [6,5])^2 <= 1)";
+    let traj = out.join("trajectory.csv");
+    let o = bcbf(&["monitor", traj.to_str().unwrap(), "--task", task]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
+/// A trace from elsewhere: extra columns, another column order and uneven sampling. Written by
+/// hand: px runs 0, 1, 3, 4 at t = 0, 0.5, 2, 2.1, so F[1,3] (px >= 2) is first met at t = 2 with
+/// robustness max(3, 4) − 2 = 2, and G[0,3] (py <= 1) has its worst sample h = 1 − 0.5 at t = 2.1.
+#[test]
+fn monitor_reads_foreign_traces() {
+    let dir = temp_dir("monitor-foreign");
+    let trace = dir.join("trace.csv");
+    std::fs::write(
+        &trace,
+        "py,extra,t,px\n0,a,0,0\n0.25,b,0.5,1\n0.25,c,2,3\n0.5,,2.1,4\n0.5,,3,4\n",
+    )
+    .unwrap();
+    let o = bcbf(&[
+        "monitor",
+        trace.to_str().unwrap(),
+        "--task",
+        "F[1,3] px >= 2 & G[0,3] py <= 1",
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["parts"][0]["reach_time"], 2.0);
+    assert_eq!(v["parts"][0]["robustness"], 2.0);
+    assert_eq!(v["parts"][1]["min_h"], 0.5);
+    assert_eq!(v["parts"][1]["critical_time"], 2.1);
+    assert_eq!(v["robustness"], 0.5);
+    // The same trace violates a stricter task: exit 1.
+    let o = bcbf(&[
+        "monitor",
+        trace.to_str().unwrap(),
+        "--task",
+        "G[0,3] py <= 0.4",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("VIOLATED"));
+}
+
+/// Bad traces and tasks exit 2 with a message that says what and where.
+#[test]
+fn monitor_rejects_bad_input() {
+    let dir = temp_dir("monitor-bad");
+    let cases: &[(&str, &str, &[&str])] = &[
+        ("x,px\n0,1\n", "G[0,1] px >= 0", &["no column `t`"]),
+        (
+            "t,px\n0,1\n1,oops\n",
+            "G[0,1] px >= 0",
+            &["row 3, column `px`", "`oops` is not a number"],
+        ),
+        (
+            "t,px\n0,1\n1,2\n",
+            "G[0,1] py >= 0",
+            &["--task: line 1, column 8: unknown variable `py`"],
+        ),
+        (
+            "t,px\n0,1\n0.5,2\n",
+            "G[0,1] px >= 0",
+            &["part 1 has window [0, 1] but the trace covers [0, 0.5]"],
+        ),
+        ("t,px\n1,1\n0,2\n", "G[0,1] px >= 0", &["goes backwards"]),
+        ("t,px\n", "G[0,1] px >= 0", &["no samples"]),
+        (
+            "t,px\n0,1\n1,2\n",
+            "G[0,1] px >= 0 | px <= 3",
+            &["--task: line 1"],
+        ),
+    ];
+    for (k, (csv, task, expected)) in cases.iter().enumerate() {
+        let trace = dir.join(format!("bad{k}.csv"));
+        std::fs::write(&trace, csv).unwrap();
+        let o = bcbf(&["monitor", trace.to_str().unwrap(), "--task", task]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "case {k}: {err}");
+        for e in *expected {
+            assert!(err.contains(e), "case {k}: expected `{e}` in {err}");
+        }
+    }
+    let o = bcbf(&[
+        "monitor",
+        "/nonexistent/trace.csv",
+        "--task",
+        "G[0,1] px >= 0",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("cannot read trace /nonexistent/trace.csv"));
 }
