@@ -117,7 +117,13 @@ fn plots_are_optional_and_never_fail_a_run() {
     names.sort();
     assert_eq!(
         names,
-        ["backups.csv", "samples.csv", "steps.csv", "summary.json", "trajectory.csv"]
+        [
+            "backups.csv",
+            "samples.csv",
+            "steps.csv",
+            "summary.json",
+            "trajectory.csv"
+        ]
     );
 
     let blocked = temp_dir("blocked");
@@ -519,4 +525,47 @@ fn monitor_rejects_bad_input() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("cannot read trace /nonexistent/trace.csv"));
+}
+
+/// A scenario whose task is text in the task language runs exactly like the same task in tables,
+/// and a mistake in the text is reported with its line and column inside the task.
+#[test]
+fn task_as_text_equals_task_as_tables() {
+    let dir = temp_dir("text-task");
+    let text = std::fs::read_to_string(paper_file()).unwrap();
+    let start = text.find("# phi_G").unwrap();
+    let end = text.find("[controller]").unwrap();
+    let task = "task = \"\"\"\nlet obstacle = norm(p - [5, 2])^2 >= 1.5^2;\nG[0, 6] obstacle & F[0.2, 3] (norm(p - [2, 4])^2 <= 1) & F[3.2, 6] (norm(p - [6, 5])^2 <= 1)\n\"\"\"\n\n";
+    // The text must come before the first table of the file.
+    let body = format!("{task}{}{}", &text[..start], &text[end..]);
+    let file = dir.join("text.toml");
+    std::fs::write(&file, &body).unwrap();
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    let o = bcbf(&[
+        "run",
+        file.to_str().unwrap(),
+        "--out",
+        a.to_str().unwrap(),
+        "--no-plots",
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = bcbf(&["run", "--out", b.to_str().unwrap(), "--no-plots", "--quiet"]);
+    assert_eq!(o.status.code(), Some(0));
+    let read = |d: &Path| std::fs::read_to_string(d.join("trajectory.csv")).unwrap();
+    assert_eq!(read(&a), read(&b));
+
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, body.replace("norm(p - [2, 4])", "norm(q - [2, 4])")).unwrap();
+    let o = bcbf(&["run", bad.to_str().unwrap(), "--out", a.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(
+        err.contains("task: \nline 2, column 36: unknown variable `q`"),
+        "{err}"
+    );
+    assert!(
+        err.contains("named vectors are p = [px, py], v = [vx, vy]"),
+        "{err}"
+    );
 }

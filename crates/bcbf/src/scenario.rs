@@ -70,8 +70,8 @@ pub struct ScenarioFile {
     /// The reference input.
     #[serde(default)]
     pub reference: ReferenceFile,
-    /// The task's parts.
-    pub task: Vec<PartFile>,
+    /// The task: text in the task language, or a list of `[[task]]` tables.
+    pub task: TaskFile,
     /// Controller settings.
     #[serde(default)]
     pub controller: ControllerFile,
@@ -171,6 +171,31 @@ impl Default for ReferenceFile {
             frequency: Some(s.frequency),
             phase: Some(s.phase),
             value: None,
+        }
+    }
+}
+
+/// The task as written in the file: `task = "G[0,6] (...) & F[...] (...)"` in the task language
+/// ([`crate::lang`]), or `[[task]]` tables, one per part.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum TaskFile {
+    /// The task in the task language.
+    Text(String),
+    /// One table per part.
+    Parts(Vec<PartFile>),
+}
+
+impl<'de> Deserialize<'de> for TaskFile {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        // Decide by the value's type, then deserialize the tables with their own (precise) errors.
+        match toml::Value::deserialize(deserializer)? {
+            toml::Value::String(text) => Ok(TaskFile::Text(text)),
+            value @ toml::Value::Array(_) => value.try_into().map(TaskFile::Parts).map_err(|e| D::Error::custom(format!("in `task`: {}", e.message()))),
+            other => Err(D::Error::custom(format!(
+                "`task` must be the task as text (task = \"G[0,6] ...\") or [[task]] tables, got `{other}`"
+            ))),
         }
     }
 }
@@ -698,7 +723,11 @@ fn reference_from(r: &ReferenceFile, m: usize) -> Result<ReferenceInput, (String
 }
 
 fn task_from(file: &ScenarioFile, plant: &dyn Plant) -> Result<Task, (String, String)> {
-    if file.task.is_empty() {
+    let parts = match &file.task {
+        TaskFile::Text(text) => return task_from_text(text, plant),
+        TaskFile::Parts(parts) => parts,
+    };
+    if parts.is_empty() {
         return Err((
             "task".into(),
             "the task has no parts: add at least one [[task]]".into(),
@@ -710,7 +739,7 @@ fn task_from(file: &ScenarioFile, plant: &dyn Plant) -> Result<Task, (String, St
         .iter()
         .map(|&i| plant.state_names()[i].clone())
         .collect();
-    for (k, part) in file.task.iter().enumerate() {
+    for (k, part) in parts.iter().enumerate() {
         let field = |f: &str| format!("task.{k}.{f}");
         let op = match part.op.as_str() {
             "always" | "G" | "globally" => Temporal::Always,
@@ -745,6 +774,27 @@ fn task_from(file: &ScenarioFile, plant: &dyn Plant) -> Result<Task, (String, St
         builder = builder.part(op, a, b, StateFormula::all(literals), part.lead);
     }
     builder.build().map_err(|e| ("task".into(), e.to_string()))
+}
+
+/// The variables of the model for the task language: its state components, `p` for its position
+/// vector and `v` for its velocity vector where it has one.
+pub fn model_variables(plant: &dyn Plant) -> crate::lang::Variables {
+    let names = plant.state_names();
+    let pick = |idx: &[usize]| idx.iter().map(|&i| names[i].clone()).collect::<Vec<_>>();
+    let mut vars = crate::lang::Variables::states(names);
+    let takes = |n: &str| !names.iter().any(|s| s == n);
+    if takes("p") {
+        vars = vars.with_vector("p", &pick(plant.position()));
+    }
+    if let (Some(v), true) = (plant.velocity(), takes("v")) {
+        vars = vars.with_vector("v", &pick(v));
+    }
+    vars
+}
+
+fn task_from_text(text: &str, plant: &dyn Plant) -> Result<Task, (String, String)> {
+    crate::lang::parse_task(text, &model_variables(plant))
+        .map_err(|e| ("task".to_string(), format!("\n{e}")))
 }
 
 fn predicate_from(
