@@ -134,6 +134,19 @@ fn rgb(c: BackendColor) -> String {
 }
 
 /// `fill="…" fill-opacity="…"` or the stroke equivalent, omitting an opacity of 1.
+/// The fill (or, unfilled, the stroke) attributes of a shape drawn in `style`.
+fn look<S: BackendStyle>(style: &S, fill: bool) -> String {
+    if fill {
+        paint("fill", style.color())
+    } else {
+        format!(
+            "fill=\"none\" {} stroke-width=\"{}\"",
+            paint("stroke", style.color()),
+            style.stroke_width()
+        )
+    }
+}
+
 fn paint(kind: &str, c: BackendColor) -> String {
     if c.alpha >= 1.0 {
         format!("{kind}=\"{}\"", rgb(c))
@@ -214,15 +227,7 @@ impl DrawingBackend for TaggedSvg {
             return Ok(());
         }
         self.sync_group();
-        let look = if fill {
-            paint("fill", style.color())
-        } else {
-            format!(
-                "fill=\"none\" {} stroke-width=\"{}\"",
-                paint("stroke", style.color()),
-                style.stroke_width()
-            )
-        };
+        let look = look(style, fill);
         self.write(format_args!(
             "<rect x=\"{}\" y=\"{}\" width=\"{}\" height=\"{}\" {look}/>",
             upper_left.0,
@@ -264,15 +269,7 @@ impl DrawingBackend for TaggedSvg {
             return Ok(());
         }
         self.sync_group();
-        let look = if fill {
-            paint("fill", style.color())
-        } else {
-            format!(
-                "fill=\"none\" {} stroke-width=\"{}\"",
-                paint("stroke", style.color()),
-                style.stroke_width()
-            )
-        };
+        let look = look(style, fill);
         self.write(format_args!(
             "<circle cx=\"{}\" cy=\"{}\" r=\"{radius}\" {look}/>",
             center.0, center.1
