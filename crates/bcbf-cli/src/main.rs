@@ -53,6 +53,15 @@ enum Command {
               value_parser = clap::value_parser!(u64).range(1..))]
         backup_every: u64,
     },
+    /// Validate a scenario without simulating: print the parsed task, its Always and Eventually
+    /// parts, and each Eventually part's backup schedule.
+    Check {
+        /// Scenario file (TOML); without it the built-in paper scenario.
+        scenario: Option<PathBuf>,
+        /// Override a scenario field by its dotted TOML path, as for `run`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
     /// Evaluate a task on a recorded trace (CSV with a column `t` and one per variable).
     Monitor {
         /// The trace; columns not used by the task are ignored, samples may be uneven.
@@ -100,6 +109,13 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        Command::Check { scenario, set } => match check(scenario, &set) {
+            Ok(()) => ExitCode::from(0),
+            Err(e) => {
+                eprintln!("bcbf: error: {e:#}");
+                ExitCode::from(2)
+            }
+        },
         Command::Monitor {
             trace,
             task,
@@ -114,6 +130,34 @@ fn main() -> ExitCode {
             }
         },
     }
+}
+
+/// Loads a scenario from a file or the built-in default, with overrides.
+fn load_scenario(path: &Option<PathBuf>, set: &[String]) -> Result<Scenario> {
+    Ok(match path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read scenario {}", p.display()))?;
+            Scenario::from_toml(&text, &p.display().to_string(), set)?
+        }
+        None => Scenario::from_toml(bcbf::scenario::PAPER_TOML, "<built-in paper scenario>", set)?,
+    })
+}
+
+/// `bcbf check`: everything `run` validates (including building the filter, which checks each
+/// backup schedule), then the task and its schedule, without simulating.
+fn check(path: Option<PathBuf>, set: &[String]) -> Result<()> {
+    let scenario = load_scenario(&path, set)?;
+    let plant = scenario.plant.as_ref();
+    SafetyFilter::new(
+        plant,
+        scenario.task.clone(),
+        scenario.settings.clone(),
+        scenario.bounds.clone(),
+    )
+    .with_context(|| format!("scenario {}", scenario.name))?;
+    print!("{}", summary::schedule(&scenario));
+    Ok(())
 }
 
 /// `bcbf monitor`: `Ok(satisfied)` when the trace could be judged.
@@ -189,14 +233,7 @@ fn run(
     quiet: bool,
     plots: Option<Plots>,
 ) -> Result<bool> {
-    let scenario = match &path {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read scenario {}", p.display()))?;
-            Scenario::from_toml(&text, &p.display().to_string(), set)?
-        }
-        None => Scenario::from_toml(bcbf::scenario::PAPER_TOML, "<built-in paper scenario>", set)?,
-    };
+    let scenario = load_scenario(&path, set)?;
     let plant = scenario.plant.as_ref();
     let mut filter = SafetyFilter::new(
         plant,

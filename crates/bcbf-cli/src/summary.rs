@@ -210,3 +210,58 @@ pub fn verdict_human(task: &Task, verdict: &Verdict) -> String {
         part_lines(task, verdict)
     )
 }
+
+/// The output of `bcbf check`: the scenario's model, the task as text, its parts, and the backup
+/// schedule of each Eventually part (`t₀`, the contraction start `b − T`, the deadline `b`).
+pub fn schedule(scenario: &Scenario) -> String {
+    let mut s = String::new();
+    let settings = &scenario.settings;
+    let _ = writeln!(
+        s,
+        "scenario {} ({}): valid; states {}; inputs {}",
+        scenario.name,
+        scenario.plant.name(),
+        scenario.plant.state_names().join(", "),
+        scenario.plant.input_names().join(", ")
+    );
+    let _ = writeln!(s, "task: {}", bcbf::lang::print_task(&scenario.task));
+    let _ = writeln!(
+        s,
+        "parts (T = {} s, K = {} stages):",
+        settings.horizon, settings.stages
+    );
+    for (i, part) in scenario.task.parts().iter().enumerate() {
+        let formula = bcbf::lang::print_state_formula(&part.formula);
+        match part.op {
+            Temporal::Always => {
+                let _ = writeln!(
+                    s,
+                    "  part {} always     [{}, {}]  {formula}",
+                    i + 1,
+                    part.a,
+                    part.b
+                );
+            }
+            Temporal::Eventually => {
+                let lead = part.lead.unwrap_or(settings.lead);
+                let sched = bcbf::backup::Schedule::new(part.a, part.b, lead, settings.horizon);
+                let _ = writeln!(
+                    s,
+                    "  part {} eventually [{}, {}]  {formula}",
+                    i + 1,
+                    part.a,
+                    part.b
+                );
+                let _ = writeln!(
+                    s,
+                    "         backup from t0 = {} s (lead {} s), horizon contracts from b - T = {} s, deadline b = {} s",
+                    sched.t0,
+                    lead,
+                    sched.contraction_start().max(sched.t0),
+                    part.b
+                );
+            }
+        }
+    }
+    s
+}

@@ -569,3 +569,40 @@ fn task_as_text_equals_task_as_tables() {
         "{err}"
     );
 }
+
+/// `bcbf check` validates without simulating and prints the task (as text that parses back to the
+/// same task), its parts and each Eventually part's backup schedule; a bad scenario exits 2.
+#[test]
+fn check_prints_the_task_and_its_schedule() {
+    let o = bcbf(&["check", paper_file().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("scenario paper (double_integrator_2d): valid"),
+        "{out}"
+    );
+    assert!(out.contains("backup from t0 = 0 s (lead 0.2 s), horizon contracts from b - T = 1 s, deadline b = 3 s"), "{out}");
+    assert!(out.contains("deadline b = 6 s"), "{out}");
+    // The printed task, written back into a scenario as text, checks to the same output.
+    let task = out
+        .lines()
+        .find_map(|l| l.strip_prefix("task: "))
+        .expect("a task line");
+    let dir = temp_dir("check");
+    let text = std::fs::read_to_string(paper_file()).unwrap();
+    let start = text.find("# phi_G").unwrap();
+    let end = text.find("[controller]").unwrap();
+    let file = dir.join("text.toml");
+    std::fs::write(
+        &file,
+        format!("task = \"{task}\"\n{}{}", &text[..start], &text[end..]),
+    )
+    .unwrap();
+    let again = bcbf(&["check", file.to_str().unwrap()]);
+    assert_eq!(again.status.code(), Some(0), "{}", stderr(&again));
+    assert_eq!(String::from_utf8_lossy(&again.stdout), out);
+
+    let o = bcbf(&["check", "--set", "controller.horizon=4"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("a − t₀ ≤ T ≤ b − t₀"));
+}
