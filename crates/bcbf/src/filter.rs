@@ -248,13 +248,60 @@ pub struct SafetyFilter {
     mpcs: Vec<MpcBackup>,
     brake: BrakeBackup,
     satisfied: Vec<bool>,
+    rows: RowBuilder,
+}
+
+/// The filter QP and the buffers its rows are built in, apart from the backups, so that a row is
+/// built from a plan the backups own without copying.
+struct RowBuilder {
     qp: FilterQp,
+    /// `f(x)` and `g(x)` at the current state.
     f: Vec<f64>,
     g: DMatrix<f64>,
+    /// `∇h` at a backup node and `w = S_kᵀ ∇h`.
     grad: Vec<f64>,
     w: Vec<f64>,
     row: Vec<f64>,
     scratch: Vec<f64>,
+}
+
+impl RowBuilder {
+    /// Adds `∇hᵀ (S ẋ − ε D/K) ≥ −α`, i.e. `(gᵀ Sᵀ∇h) · u ≥ −α − (Sᵀ∇h)·f + ε ∇h·D/K`, for the node of
+    /// `plan` with sensitivity `s` and stage sensitivity `d` (`None` unless the horizon contracts),
+    /// with `∇h` already in `self.grad`.
+    fn push_node(
+        &mut self,
+        s: &DMatrix<f64>,
+        d: Option<(&[f64], usize)>,
+        alpha: f64,
+        kind: RowKind,
+        events: &mut FallbackCounts,
+    ) {
+        for (j, w) in self.w.iter_mut().enumerate() {
+            *w = (0..self.grad.len()).map(|i| s[(i, j)] * self.grad[i]).sum();
+        }
+        let mut rhs = -alpha - dot(&self.w, &self.f);
+        if let Some((d, stages)) = d {
+            // The node moves with the contracting horizon: dx_k/dt = S_k ẋ − D_k/K (12).
+            rhs += dot(&self.grad, d) / stages as f64;
+        }
+        self.push_row(rhs, kind, events);
+    }
+
+    /// Adds `(gᵀ w) · u ≥ rhs`, dropping it (and counting it if violated) when `gᵀ w ≈ 0`.
+    fn push_row(&mut self, rhs: f64, kind: RowKind, events: &mut FallbackCounts) {
+        for (j, r) in self.row.iter_mut().enumerate() {
+            *r = (0..self.w.len()).map(|i| self.g[(i, j)] * self.w[i]).sum();
+        }
+        let norm = self.row.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if norm <= AUTHORITY_EPS {
+            if rhs > 1e-9 {
+                events.uncontrollable_row += 1;
+            }
+            return;
+        }
+        self.qp.add_row(&self.row, rhs, kind);
+    }
 }
 
 impl SafetyFilter {
@@ -309,19 +356,21 @@ impl SafetyFilter {
         let brake = BrakeBackup::new(settings.brake_horizon, settings.brake_stages, n, m);
         Ok(SafetyFilter {
             satisfied: vec![false; task.parts().len()],
-            qp: FilterQp::new(settings.q.clone()),
+            rows: RowBuilder {
+                qp: FilterQp::new(settings.q.clone()),
+                f: vec![0.0; n],
+                g: DMatrix::zeros(n, m),
+                grad: vec![0.0; n],
+                w: vec![0.0; n],
+                row: vec![0.0; m],
+                scratch: vec![0.0; n],
+            },
             settings,
             bounds,
             task,
             always,
             mpcs,
             brake,
-            f: vec![0.0; n],
-            g: DMatrix::zeros(n, m),
-            grad: vec![0.0; n],
-            w: vec![0.0; n],
-            row: vec![0.0; m],
-            scratch: vec![0.0; n],
         })
     }
 
@@ -347,7 +396,7 @@ impl SafetyFilter {
 
     /// The filter QP of the last step, with its rows (21a), (21b).
     pub fn qp(&self) -> &FilterQp {
-        &self.qp
+        &self.rows.qp
     }
 
     /// The braking backup's last plan.
@@ -419,9 +468,9 @@ impl SafetyFilter {
         report.backup_time = after_backups - start;
 
         // Rows of (21a) and (21b).
-        self.qp.clear();
-        plant.drift(x, &mut self.f);
-        plant.input_matrix(x, &mut self.g);
+        self.rows.qp.clear();
+        plant.drift(x, &mut self.rows.f);
+        plant.input_matrix(x, &mut self.rows.g);
         for k in 0..self.mpcs.len() {
             if !self.is_running(&self.mpcs[k], t) || self.mpcs[k].plan().is_none() {
                 continue;
@@ -433,8 +482,8 @@ impl SafetyFilter {
         if report.brake {
             self.always_rows(usize::MAX, &mut report.events);
         }
-        report.rows = self.qp.rows();
-        report.qp = self.qp.solve(u_ref, &self.bounds, u);
+        report.rows = self.rows.qp.rows();
+        report.qp = self.rows.qp.solve(u_ref, &self.bounds, u);
         if report.qp != QpStatus::Solved {
             report.events.qp_infeasible += 1;
             self.fallback_input(plant, t, x, u_ref, u);
@@ -458,86 +507,63 @@ impl SafetyFilter {
     fn eventually_row(&mut self, k: usize, events: &mut FallbackCounts) -> f64 {
         let backup = &self.mpcs[k];
         let plan = backup.plan().expect("checked by the caller");
-        let x_k = plan.terminal();
+        let rows = &mut self.rows;
         let h = backup.target().smooth_value(
-            x_k,
+            plan.terminal(),
             self.settings.kappa,
-            &mut self.grad,
-            &mut self.scratch,
+            &mut rows.grad,
+            &mut rows.scratch,
         );
         if !h.is_finite() {
             return h; // ψ = True: nothing to reach, no row.
         }
-        let s_k = &plan.sensitivities[plan.stages()];
-        // w = S_Kᵀ ∇h(x_K)
-        for (j, w) in self.w.iter_mut().enumerate() {
-            *w = (0..self.grad.len())
-                .map(|i| s_k[(i, j)] * self.grad[i])
-                .sum();
-        }
-        let mut rhs = -self.settings.gamma_eventually * h - dot(&self.w, &self.f);
-        if plan.contracting {
-            // ε ∂x_K/∂t of the contracting horizon, −D_K/K (12); −f_cl(x_K) for a constant plan.
-            rhs += dot(&self.grad, plan.stage_sensitivity(plan.stages())) / plan.stages() as f64;
-        }
-        let part = backup.part;
-        self.push_row(rhs, RowKind::Eventually(part), events);
+        let stages = plan.stages();
+        let d = plan
+            .contracting
+            .then(|| (plan.stage_sensitivity(stages), stages));
+        let alpha = self.settings.gamma_eventually * h;
+        rows.push_node(
+            &plan.sensitivities[stages],
+            d,
+            alpha,
+            RowKind::Eventually(backup.part),
+            events,
+        );
         h
     }
 
     /// Adds (21b) along backup `k` (`usize::MAX` for the braking backup).
     fn always_rows(&mut self, k: usize, events: &mut FallbackCounts) {
-        let (plan, part, contracting) = if k == usize::MAX {
-            (self.brake.plan(), None, false)
+        let (plan, part) = if k == usize::MAX {
+            (self.brake.plan(), None)
         } else {
             let b = &self.mpcs[k];
-            let plan = b.plan().expect("checked by the caller");
-            (plan, Some(b.part), plan.contracting)
+            (b.plan().expect("checked by the caller"), Some(b.part))
         };
         let last = match self.settings.always_rows {
             AlwaysRows::AllStages => plan.stages(),
             AlwaysRows::StageZero => 0,
         };
-        // Collect rows first: the plan borrows `self` immutably.
-        let mut rows: Vec<(usize, Vec<f64>, f64)> = Vec::with_capacity(last + 1);
+        let rows = &mut self.rows;
         for node in 0..=last {
             let (from, to) = (plan.node_time(node.saturating_sub(1)), plan.node_time(node));
             let Some(h) = self
                 .always
-                .value_grad_during(plan.state(node), from, to, &mut self.grad)
+                .value_grad_during(plan.state(node), from, to, &mut rows.grad)
             else {
                 continue;
             };
-            let s = &plan.sensitivities[node];
-            for (j, w) in self.w.iter_mut().enumerate() {
-                *w = (0..self.grad.len()).map(|i| s[(i, j)] * self.grad[i]).sum();
-            }
-            let mut rhs = -self.always.alpha(h) - dot(&self.w, &self.f);
-            if contracting {
-                // Node k moves with the contracting horizon too: dx_k/dt = S_k ẋ − D_k/K.
-                rhs += dot(&self.grad, plan.stage_sensitivity(node)) / plan.stages() as f64;
-            }
-            rows.push((node, self.w.clone(), rhs));
+            let d = plan
+                .contracting
+                .then(|| (plan.stage_sensitivity(node), plan.stages()));
+            rows.push_node(
+                &plan.sensitivities[node],
+                d,
+                self.always.alpha(h),
+                RowKind::Always { part, node },
+                events,
+            );
         }
-        for (node, w, rhs) in rows {
-            self.w.copy_from_slice(&w);
-            self.push_row(rhs, RowKind::Always { part, node }, events);
-        }
-    }
-
-    /// Adds `(gᵀ w) · u ≥ rhs`, dropping it (and counting it if violated) when `gᵀ w ≈ 0`.
-    fn push_row(&mut self, rhs: f64, kind: RowKind, events: &mut FallbackCounts) {
-        for (j, r) in self.row.iter_mut().enumerate() {
-            *r = (0..self.w.len()).map(|i| self.g[(i, j)] * self.w[i]).sum();
-        }
-        let norm = self.row.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if norm <= AUTHORITY_EPS {
-            if rhs > 1e-9 {
-                events.uncontrollable_row += 1;
-            }
-            return;
-        }
-        self.qp.add_row(&self.row, rhs, kind);
     }
 
     /// The fallback input (docs/method.md): `π_0` of the running Eventually backup with the earliest
