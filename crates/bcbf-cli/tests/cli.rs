@@ -21,12 +21,27 @@ fn paper_file() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/paper.toml")
 }
 
+/// The paper scenario with the task as `[[task]]` tables and the reference as a sinusoid.
+fn tables_file() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/paper_tables.toml")
+}
+
 /// Writes the paper scenario with one line replaced, returning the file's path.
 fn edited_paper(dir: &Path, from: &str, to: &str) -> PathBuf {
-    let text = std::fs::read_to_string(paper_file()).unwrap();
+    edited(&paper_file(), dir, from, to)
+}
+
+/// Writes the paper scenario in table form with one line replaced.
+fn edited_tables(dir: &Path, from: &str, to: &str) -> PathBuf {
+    edited(&tables_file(), dir, from, to)
+}
+
+fn edited(source: &Path, dir: &Path, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(source).unwrap();
     assert!(
         text.contains(from),
-        "fixture line `{from}` not in paper.toml"
+        "fixture line `{from}` not in {}",
+        source.display()
     );
     let path = dir.join("edited.toml");
     std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
@@ -184,6 +199,26 @@ fn paper_file_equals_built_in_default() {
     assert_eq!(read(&a), read(&b));
 }
 
+/// The structured form (`[[task]]` tables, a sinusoid reference) gives exactly the run of the text
+/// form in `scenarios/paper.toml`.
+#[test]
+fn tables_equal_text() {
+    let (a, b) = (temp_dir("tables-a"), temp_dir("tables-b"));
+    for (file, out) in [(paper_file(), &a), (tables_file(), &b)] {
+        let o = bcbf(&[
+            "run",
+            file.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--no-plots",
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
+    let read = |d: &Path| std::fs::read_to_string(d.join("trajectory.csv")).unwrap();
+    assert_eq!(read(&a), read(&b));
+}
+
 /// With doubled input bounds the default all-stages mode still keeps the obstacle's h positive.
 #[test]
 fn wider_bounds_keep_the_obstacle_clear() {
@@ -220,7 +255,7 @@ fn wider_bounds_keep_the_obstacle_clear() {
 #[test]
 fn violated_task_exits_1() {
     let dir = temp_dir("violated");
-    let file = edited_paper(
+    let file = edited_tables(
         &dir,
         "center = [6.0, 5.0], radius = 1.0",
         "center = [60.0, 50.0], radius = 1.0",
@@ -240,7 +275,8 @@ fn violated_task_exits_1() {
 #[test]
 fn bad_inputs_exit_2_with_a_message_naming_the_field() {
     let dir = temp_dir("bad");
-    let cases: &[(&str, &str, &[&str])] = &[
+    // Lines of the table form (tests/fixtures/paper_tables.toml).
+    let table_cases: &[(&str, &str, &[&str])] = &[
         (
             "radius = 1.5",
             "radius = -1.5",
@@ -302,9 +338,64 @@ fn bad_inputs_exit_2_with_a_message_naming_the_field() {
             "name = \"paper",
             &["edited.toml", "line"],
         ),
+        (
+            "kind = \"sinusoid\"",
+            "kind = \"sine\"",
+            &["reference.kind", "`expression`, `sinusoid` or `constant`"],
+        ),
+        (
+            "phase = [0.0, 1.5707963267948966]",
+            "phase = [0.0]",
+            &["reference.phase", "1 entries, the model has 2 inputs (ax, ay)"],
+        ),
     ];
-    for (from, to, expected) in cases {
-        let file = edited_paper(&dir, from, to);
+    // Lines of the text form (scenarios/paper.toml).
+    let text_cases: &[(&str, &str, &[&str])] = &[
+        (
+            "F[0.2, 3] target1",
+            "F[3, 0.2] target1",
+            &["task: \nline 4, column 21: the interval `[3, 0.2]` has its start after its end (a > b)"],
+        ),
+        (
+            "let obstacle = norm(p - [5, 2])^2 >= 1.5^2;",
+            "let obstacle = norm(q - [5, 2])^2 >= 1.5^2;",
+            &["task: \nline 1, column 21: unknown variable `q`"],
+        ),
+        (
+            "G[0, 6] obstacle",
+            "G[0, 6] obstacle | target1",
+            &["task: \nline 4"],
+        ),
+        (
+            "kind = \"expression\"",
+            "kind = \"expresion\"",
+            &["reference.kind", "must be `expression`, `sinusoid` or `constant`, got `expresion`"],
+        ),
+        (
+            "u = [\"2.5 + sin(pi * t)\", ",
+            "u = [",
+            &["reference.u", "has 1 expressions, the model has 2 inputs (ax, ay)"],
+        ),
+        (
+            "sin(pi * t)",
+            "sin(pi * tt)",
+            &[
+                "reference.u.0: \nline 1, column 16: unknown variable `tt`",
+                "px, py, vx, vy, t",
+            ],
+        ),
+        (
+            "kind = \"expression\"",
+            "kind = \"constant\"",
+            &["reference.u", "does not apply to kind = \"constant\""],
+        ),
+    ];
+    let cases = table_cases
+        .iter()
+        .map(|c| (tables_file(), c))
+        .chain(text_cases.iter().map(|c| (paper_file(), c)));
+    for (source, (from, to, expected)) in cases {
+        let file = edited(&source, &dir, from, to);
         let o = bcbf(&[
             "run",
             file.to_str().unwrap(),
@@ -354,6 +445,7 @@ fn bad_overrides_and_missing_files_exit_2() {
 
     let o = bcbf(&[
         "run",
+        tables_file().to_str().unwrap(),
         "--out",
         temp_dir("set3").to_str().unwrap(),
         "--set",
@@ -368,7 +460,7 @@ fn bad_overrides_and_missing_files_exit_2() {
 
     // Optional keys the file leaves out can still be set; a misspelt one lists them.
     let dir = temp_dir("optional");
-    let file = edited_paper(&dir, "duration = 6.0", "");
+    let file = edited_tables(&dir, "duration = 6.0", "");
     let o = bcbf(&[
         "run",
         file.to_str().unwrap(),
@@ -384,7 +476,12 @@ fn bad_overrides_and_missing_files_exit_2() {
     ]);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
     assert_eq!(summary(&dir.join("o"))["duration"], 6.5);
-    let o = bcbf(&["run", "--set", "task.1.leed=0.3"]);
+    let o = bcbf(&[
+        "run",
+        tables_file().to_str().unwrap(),
+        "--set",
+        "task.1.leed=0.3",
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("unknown key `task.1.leed`; valid keys here: task.1.interval, task.1.lead, task.1.op, task.1.predicates"), "{}", stderr(&o));
 
@@ -532,7 +629,7 @@ fn monitor_rejects_bad_input() {
 #[test]
 fn task_as_text_equals_task_as_tables() {
     let dir = temp_dir("text-task");
-    let text = std::fs::read_to_string(paper_file()).unwrap();
+    let text = std::fs::read_to_string(tables_file()).unwrap();
     let start = text.find("# phi_G").unwrap();
     let end = text.find("[controller]").unwrap();
     let task = "task = \"\"\"\nlet obstacle = norm(p - [5, 2])^2 >= 1.5^2;\nG[0, 6] obstacle & F[0.2, 3] (norm(p - [2, 4])^2 <= 1) & F[3.2, 6] (norm(p - [6, 5])^2 <= 1)\n\"\"\"\n\n";
@@ -589,7 +686,7 @@ fn check_prints_the_task_and_its_schedule() {
         .find_map(|l| l.strip_prefix("task: "))
         .expect("a task line");
     let dir = temp_dir("check");
-    let text = std::fs::read_to_string(paper_file()).unwrap();
+    let text = std::fs::read_to_string(tables_file()).unwrap();
     let start = text.find("# phi_G").unwrap();
     let end = text.find("[controller]").unwrap();
     let file = dir.join("text.toml");

@@ -133,13 +133,17 @@ pub struct InputFile {
     pub upper: Option<Vec<f64>>,
 }
 
-/// `[reference]`: `kind = "sinusoid"` (default, the paper's) or `kind = "constant"`.
+/// `[reference]`: `kind = "expression"` (one expression of `t` and the state per input, in the
+/// task language), `kind = "sinusoid"` (default, the paper's) or `kind = "constant"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ReferenceFile {
-    /// `sinusoid` or `constant`.
+    /// `expression`, `sinusoid` or `constant`.
     #[serde(default = "default_reference_kind")]
     pub kind: String,
+    /// Expressions of `t` and the state, one per input (`kind = "expression"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub u: Option<Vec<String>>,
     /// Sinusoid offsets.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub offset: Option<Vec<f64>>,
@@ -166,6 +170,7 @@ impl Default for ReferenceFile {
         let s = Sinusoid::paper();
         ReferenceFile {
             kind: default_reference_kind(),
+            u: None,
             offset: Some(s.offset),
             amplitude: Some(s.amplitude),
             frequency: Some(s.frequency),
@@ -338,6 +343,71 @@ pub enum ReferenceInput {
     Sinusoid(Sinusoid),
     /// A constant input.
     Constant(Vec<f64>),
+    /// One expression of `t` and the state per input.
+    Expression(ExpressionReference),
+}
+
+/// `u_ref(t, x)` given as one expression per input in the task language, over the model's
+/// variables and `t` (see `docs/scenario.md`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExpressionReference {
+    exprs: Vec<crate::spec::expr::Expr>,
+    text: Vec<String>,
+    n: usize,
+}
+
+impl ExpressionReference {
+    /// Compiles one scalar expression per input over `vars` (the model's variables followed by
+    /// `t`, as [`reference_variables`] builds them). Returns the index of the failing expression
+    /// with the error.
+    pub fn parse<S: AsRef<str>>(
+        text: &[S],
+        vars: &crate::lang::Variables,
+    ) -> Result<Self, (usize, crate::lang::LangError)> {
+        let n = vars.state_names().len() - 1;
+        let exprs = text
+            .iter()
+            .enumerate()
+            .map(|(i, e)| crate::lang::parse_expression(e.as_ref(), vars).map_err(|err| (i, err)))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(ExpressionReference {
+            exprs,
+            text: text.iter().map(|s| s.as_ref().to_string()).collect(),
+            n,
+        })
+    }
+
+    /// The expressions as written.
+    pub fn text(&self) -> &[String] {
+        &self.text
+    }
+}
+
+impl Reference for ExpressionReference {
+    fn eval(&self, t: f64, x: &[f64], out: &mut [f64]) {
+        let n = self.n;
+        let read = |k: usize| if k < n { x[k] } else { t };
+        for (o, e) in out.iter_mut().zip(&self.exprs) {
+            *o = e.value(&read).scalar();
+        }
+    }
+}
+
+/// The variables a reference expression may use: the model's (as in tasks) and the time `t`,
+/// which takes the slot after the last state.
+pub fn reference_variables(plant: &dyn Plant) -> crate::lang::Variables {
+    let mut names = plant.state_names().to_vec();
+    names.push("t".into());
+    let pick = |idx: &[usize]| idx.iter().map(|&i| names[i].clone()).collect::<Vec<_>>();
+    let mut vars = crate::lang::Variables::states(&names);
+    let takes = |n: &str| !names.iter().any(|s| s == n);
+    if takes("p") {
+        vars = vars.with_vector("p", &pick(plant.position()));
+    }
+    if let (Some(v), true) = (plant.velocity(), takes("v")) {
+        vars = vars.with_vector("v", &pick(v));
+    }
+    vars
 }
 
 impl Reference for ReferenceInput {
@@ -345,6 +415,7 @@ impl Reference for ReferenceInput {
         match self {
             ReferenceInput::Sinusoid(s) => s.eval(t, x, out),
             ReferenceInput::Constant(v) => out.copy_from_slice(v),
+            ReferenceInput::Expression(e) => e.eval(t, x, out),
         }
     }
 }
@@ -471,7 +542,7 @@ fn optional_keys(table_path: &str) -> &'static [&'static str] {
         "" => &["duration"],
         "initial" => &["state"],
         "input" => &["lower", "upper"],
-        "reference" => &["offset", "amplitude", "frequency", "phase", "value"],
+        "reference" => &["u", "offset", "amplitude", "frequency", "phase", "value"],
         "controller" => &["q"],
         "task.N" => &["lead"],
         "task.N.predicates.N" => &[
@@ -611,7 +682,8 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
     if initial_state.iter().any(|v| !v.is_finite()) {
         return Err(invalid("initial.state", "must be finite".into()));
     }
-    let reference = reference_from(&file.reference, m).map_err(|(f, msg)| invalid(&f, msg))?;
+    let reference =
+        reference_from(&file.reference, plant.as_ref()).map_err(|(f, msg)| invalid(&f, msg))?;
     let task = task_from(&file, plant.as_ref()).map_err(|(f, msg)| invalid(&f, msg))?;
     let duration = file.duration.unwrap_or_else(|| task.horizon());
     if !(duration.is_finite() && duration > 0.0) {
@@ -692,14 +764,33 @@ fn settings_from(
     Ok(settings)
 }
 
-fn reference_from(r: &ReferenceFile, m: usize) -> Result<ReferenceInput, (String, String)> {
+fn reference_from(r: &ReferenceFile, plant: &dyn Plant) -> Result<ReferenceInput, (String, String)> {
+    let m = plant.input_dim();
+    let inputs = plant.input_names().join(", ");
+    let unused = |allowed: &[&str]| -> Result<(), (String, String)> {
+        let present = [
+            ("u", r.u.is_some()),
+            ("offset", r.offset.is_some()),
+            ("amplitude", r.amplitude.is_some()),
+            ("frequency", r.frequency.is_some()),
+            ("phase", r.phase.is_some()),
+            ("value", r.value.is_some()),
+        ];
+        match present.iter().find(|(k, p)| *p && !allowed.contains(k)) {
+            Some((k, _)) => Err((
+                format!("reference.{k}"),
+                format!("does not apply to kind = \"{}\"", r.kind),
+            )),
+            None => Ok(()),
+        }
+    };
     let vector =
         |name: &str, v: &Option<Vec<f64>>, default: f64| -> Result<Vec<f64>, (String, String)> {
             let v = v.clone().unwrap_or_else(|| vec![default; m]);
             if v.len() != m {
                 return Err((
                     format!("reference.{name}"),
-                    format!("has {} entries, the model has {m} inputs", v.len()),
+                    format!("has {} entries, the model has {m} inputs ({inputs})", v.len()),
                 ));
             }
             if v.iter().any(|x| !x.is_finite()) {
@@ -708,16 +799,40 @@ fn reference_from(r: &ReferenceFile, m: usize) -> Result<ReferenceInput, (String
             Ok(v)
         };
     match r.kind.as_str() {
-        "sinusoid" => Ok(ReferenceInput::Sinusoid(Sinusoid {
+        "expression" => {
+            unused(&["u"])?;
+            let Some(text) = &r.u else {
+                return Err((
+                    "reference.u".into(),
+                    format!("kind = \"expression\" needs `u`, one expression of t and the state per input ({inputs}), e.g. u = [\"2.5 + sin(pi * t)\", \"-vy\"]"),
+                ));
+            };
+            if text.len() != m {
+                return Err((
+                    "reference.u".into(),
+                    format!("has {} expressions, the model has {m} inputs ({inputs})", text.len()),
+                ));
+            }
+            ExpressionReference::parse(text, &reference_variables(plant))
+                .map(ReferenceInput::Expression)
+                .map_err(|(i, e)| (format!("reference.u.{i}"), format!("\n{e}")))
+        }
+        "sinusoid" => {
+            unused(&["offset", "amplitude", "frequency", "phase"])?;
+            Ok(ReferenceInput::Sinusoid(Sinusoid {
             offset: vector("offset", &r.offset, 0.0)?,
             amplitude: vector("amplitude", &r.amplitude, 0.0)?,
             frequency: vector("frequency", &r.frequency, 0.0)?,
             phase: vector("phase", &r.phase, 0.0)?,
-        })),
-        "constant" => Ok(ReferenceInput::Constant(vector("value", &r.value, 0.0)?)),
+        }))
+        }
+        "constant" => {
+            unused(&["value"])?;
+            Ok(ReferenceInput::Constant(vector("value", &r.value, 0.0)?))
+        }
         other => Err((
             "reference.kind".into(),
-            format!("must be `sinusoid` or `constant`, got `{other}`"),
+            format!("must be `expression`, `sinusoid` or `constant`, got `{other}`"),
         )),
     }
 }

@@ -597,6 +597,10 @@ impl<'a> Compiler<'a> {
                         ),
                     ));
                 }
+                if name == "pi" {
+                    // The constant π, unless the model names a variable `pi` (handled above).
+                    return Ok(Expr::Num(std::f64::consts::PI));
+                }
                 if Func::from_name(name).is_some() {
                     return Err(self.err(
                         at,
