@@ -157,6 +157,9 @@ fn check(path: Option<PathBuf>, set: &[String]) -> Result<()> {
     )
     .with_context(|| format!("scenario {}", scenario.name))?;
     print!("{}", summary::schedule(&scenario));
+    for w in scenario.initial_violations() {
+        println!("warning: {w}");
+    }
     Ok(())
 }
 
@@ -250,6 +253,9 @@ fn run(
         scenario.duration,
     )
     .with_context(|| format!("simulating scenario {}", scenario.name))?;
+    for w in &run.window_start_violations {
+        eprintln!("bcbf: warning: {w}");
+    }
     let verdict = monitor::evaluate(&scenario.task, &run.sample_times, &run.samples)
         .context("monitoring the closed-loop trajectory")?;
     std::fs::create_dir_all(out)

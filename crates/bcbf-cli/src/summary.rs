@@ -86,6 +86,13 @@ pub fn json(scenario: &Scenario, run: &Run, verdict: &Verdict) -> Value {
         "robustness": num(verdict.robustness),
         "parts": parts,
         "fallbacks": fallbacks,
+        "warnings": run.window_start_violations.iter().map(|w| json!({
+            "part": w.part + 1,
+            "kind": "window_start_violation",
+            "time": w.time,
+            "value": w.value,
+            "message": w.to_string(),
+        })).collect::<Vec<_>>(),
         "timing_us": {
             "step": stats_us(run.steps.iter().map(|s| s.step_time)),
             "backup": stats_us(run.steps.iter().map(|s| s.backup_time)),

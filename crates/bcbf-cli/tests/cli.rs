@@ -346,7 +346,10 @@ fn bad_inputs_exit_2_with_a_message_naming_the_field() {
         (
             "phase = [0.0, 1.5707963267948966]",
             "phase = [0.0]",
-            &["reference.phase", "1 entries, the model has 2 inputs (ax, ay)"],
+            &[
+                "reference.phase",
+                "1 entries, the model has 2 inputs (ax, ay)",
+            ],
         ),
     ];
     // Lines of the text form (scenarios/paper.toml).
@@ -364,7 +367,7 @@ fn bad_inputs_exit_2_with_a_message_naming_the_field() {
         (
             "G[0, 6] obstacle",
             "G[0, 6] obstacle | target1",
-            &["task: \nline 4"],
+            &["task: \nline 4, column 18: disjunction (`|`, `or`) is not in the timed reach-avoid fragment"],
         ),
         (
             "kind = \"expression\"",
@@ -702,4 +705,42 @@ fn check_prints_the_task_and_its_schedule() {
     let o = bcbf(&["check", "--set", "controller.horizon=4"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("a − t₀ ≤ T ≤ b − t₀"));
+}
+
+/// Assumption 1: a start inside the obstacle is a warning with the violating value, from `check`
+/// (on stdout) and from `run` (on stderr and in summary.json), and the run reports the violation.
+#[test]
+fn a_start_inside_the_obstacle_is_warned_about() {
+    let dir = temp_dir("assumption");
+    let file = edited_paper(
+        &dir,
+        "state = [0.0, 0.0, 0.0, 0.0]",
+        "state = [5.0, 2.5, 0.0, 0.0]",
+    );
+    let expected = "part 1 G[0, 6] is violated at its window's start: h = -2.000000 < 0 at t = 0";
+    let o = bcbf(&["check", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains(&format!("warning: {expected}")), "{out}");
+    let o = bcbf(&[
+        "run",
+        file.to_str().unwrap(),
+        "--out",
+        dir.join("o").to_str().unwrap(),
+        "--quiet",
+        "--no-plots",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!("bcbf: warning: {expected}")),
+        "{}",
+        stderr(&o)
+    );
+    let s = summary(&dir.join("o"));
+    assert_eq!(s["warnings"][0]["kind"], "window_start_violation");
+    assert_eq!(s["warnings"][0]["value"], -2.0);
+    assert_eq!(s["parts"][0]["satisfied"], false);
+    // The paper scenario itself has no warning.
+    let o = bcbf(&["check"]);
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("warning"));
 }

@@ -187,3 +187,70 @@ fn check_trace(times: &[f64], states: &[f64], n: usize) -> Result<(), MonitorErr
     }
     Ok(())
 }
+
+/// An Always part whose formula is violated at its window's start: Assumption 1 of the paper
+/// (`h_ψ(x(a)) ≥ 0` for every `G[a,b] ψ`) fails, and no filter can make the part hold. A warning,
+/// not an error: the run goes on and the monitor reports the part violated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WindowStartViolation {
+    /// Index of the part in the task.
+    pub part: usize,
+    /// Window `[a, b]`.
+    pub interval: (f64, f64),
+    /// Time of the sample judged: the first at or after `a`.
+    pub time: f64,
+    /// `h_ψ` there (negative).
+    pub value: f64,
+}
+
+impl std::fmt::Display for WindowStartViolation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (a, b) = self.interval;
+        write!(
+            f,
+            "part {} G[{a}, {b}] is violated at its window's start: h = {:.6} < 0 at t = {} \
+             (Assumption 1: the state must satisfy the part's formula when its window opens; \
+             no filter can make this part hold)",
+            self.part + 1,
+            self.value,
+            self.time
+        )
+    }
+}
+
+/// Assumption 1 at each Always part's window start, on samples `(tₛ, xₛ)` (`states` row-major):
+/// the part's exact `h_ψ` at the first sample with `tₛ ≥ a` (within `1e-9`), when that sample is
+/// inside the window. With a single sample at `t = 0` (an initial state) only windows opening at 0
+/// are judged.
+pub fn window_start_violations(
+    task: &Task,
+    times: &[f64],
+    states: &[f64],
+) -> Vec<WindowStartViolation> {
+    let mut out = Vec::new();
+    if times.is_empty() {
+        return out;
+    }
+    let n = states.len() / times.len();
+    for (i, part) in task.parts().iter().enumerate() {
+        if part.op != Temporal::Always || part.formula.literals().is_empty() {
+            continue;
+        }
+        let Some(s) = times.iter().position(|&t| t >= part.a - 1e-9) else {
+            continue;
+        };
+        if times[s] > part.b + 1e-9 {
+            continue;
+        }
+        let value = part.formula.value(&states[s * n..(s + 1) * n]);
+        if value < 0.0 {
+            out.push(WindowStartViolation {
+                part: i,
+                interval: (part.a, part.b),
+                time: times[s],
+                value,
+            });
+        }
+    }
+    out
+}

@@ -489,6 +489,13 @@ impl Scenario {
         build(file, source_name)
     }
 
+    /// Always parts violated by the initial state at a window opening at `t = 0` (Assumption 1);
+    /// windows opening later are judged at their start during the run
+    /// ([`crate::sim::Run::window_start_violations`]).
+    pub fn initial_violations(&self) -> Vec<crate::monitor::WindowStartViolation> {
+        crate::monitor::window_start_violations(&self.task, &[0.0], &self.initial_state)
+    }
+
     /// Every settable key of this scenario, as dotted paths.
     pub fn keys(&self) -> Vec<String> {
         let table = toml::Table::try_from(&self.file).unwrap_or_default();
@@ -764,7 +771,10 @@ fn settings_from(
     Ok(settings)
 }
 
-fn reference_from(r: &ReferenceFile, plant: &dyn Plant) -> Result<ReferenceInput, (String, String)> {
+fn reference_from(
+    r: &ReferenceFile,
+    plant: &dyn Plant,
+) -> Result<ReferenceInput, (String, String)> {
     let m = plant.input_dim();
     let inputs = plant.input_names().join(", ");
     let unused = |allowed: &[&str]| -> Result<(), (String, String)> {
@@ -790,7 +800,10 @@ fn reference_from(r: &ReferenceFile, plant: &dyn Plant) -> Result<ReferenceInput
             if v.len() != m {
                 return Err((
                     format!("reference.{name}"),
-                    format!("has {} entries, the model has {m} inputs ({inputs})", v.len()),
+                    format!(
+                        "has {} entries, the model has {m} inputs ({inputs})",
+                        v.len()
+                    ),
                 ));
             }
             if v.iter().any(|x| !x.is_finite()) {
@@ -810,7 +823,10 @@ fn reference_from(r: &ReferenceFile, plant: &dyn Plant) -> Result<ReferenceInput
             if text.len() != m {
                 return Err((
                     "reference.u".into(),
-                    format!("has {} expressions, the model has {m} inputs ({inputs})", text.len()),
+                    format!(
+                        "has {} expressions, the model has {m} inputs ({inputs})",
+                        text.len()
+                    ),
                 ));
             }
             ExpressionReference::parse(text, &reference_variables(plant))
@@ -820,11 +836,11 @@ fn reference_from(r: &ReferenceFile, plant: &dyn Plant) -> Result<ReferenceInput
         "sinusoid" => {
             unused(&["offset", "amplitude", "frequency", "phase"])?;
             Ok(ReferenceInput::Sinusoid(Sinusoid {
-            offset: vector("offset", &r.offset, 0.0)?,
-            amplitude: vector("amplitude", &r.amplitude, 0.0)?,
-            frequency: vector("frequency", &r.frequency, 0.0)?,
-            phase: vector("phase", &r.phase, 0.0)?,
-        }))
+                offset: vector("offset", &r.offset, 0.0)?,
+                amplitude: vector("amplitude", &r.amplitude, 0.0)?,
+                frequency: vector("frequency", &r.frequency, 0.0)?,
+                phase: vector("phase", &r.phase, 0.0)?,
+            }))
         }
         "constant" => {
             unused(&["value"])?;

@@ -126,6 +126,8 @@ pub struct Run {
     pub backups: Vec<BackupRecord>,
     /// Fallback events over the run.
     pub fallbacks: FallbackCounts,
+    /// Always parts violated at their window's start (Assumption 1), judged on the samples.
+    pub window_start_violations: Vec<crate::monitor::WindowStartViolation>,
 }
 
 /// Why a run stopped early.
@@ -182,6 +184,7 @@ pub fn simulate<P: Plant + ?Sized, R: Reference + ?Sized>(
         samples: Vec::with_capacity((steps * substeps + 1) * n),
         backups: Vec::new(),
         fallbacks: FallbackCounts::default(),
+        window_start_violations: Vec::new(),
     };
     let mut x = x0.to_vec();
     let (mut u, mut u_ref, mut next) = (vec![0.0; m], vec![0.0; m], vec![0.0; n]);
@@ -233,6 +236,8 @@ pub fn simulate<P: Plant + ?Sized, R: Reference + ?Sized>(
         }
     }
     run.final_time = run.sample_times.last().copied().unwrap_or(0.0);
+    run.window_start_violations =
+        crate::monitor::window_start_violations(filter.task(), &run.sample_times, &run.samples);
     run.final_state = x;
     Ok(run)
 }

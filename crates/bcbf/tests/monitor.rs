@@ -1,7 +1,7 @@
 //! Properties of the monitor (docs/method.md): it agrees with a hand-computed constant-velocity trace,
 //! its robustness sign equals satisfaction, and it refuses traces it cannot evaluate.
 
-use bcbf::monitor::{evaluate, MonitorError};
+use bcbf::monitor::{evaluate, window_start_violations, MonitorError};
 use bcbf::spec::{Predicate, Task, Temporal};
 use proptest::prelude::*;
 
@@ -300,4 +300,38 @@ fn malformed_traces_are_shape_errors() {
         matches!(&err, MonitorError::Shape(m) if m.contains("need 8") && m.contains("got 7")),
         "{err}"
     );
+}
+
+/// Assumption 1 is judged at each Always window's start, on the first sample at or after `a`: on
+/// `p(t) = (t, 0)`, `G[1.5, 4] px <= 1` starts violated (h = 1 − 1.5 = −0.5 at t = 1.5), while
+/// `G[0, 4] px <= 1` and `G[0.5, 4] px <= 3` start satisfied (the first is violated later, which is
+/// the monitor's business, not a start violation); a window opening between samples is judged at
+/// the next one.
+#[test]
+fn window_start_violations_follow_assumption_1() {
+    let (times, states) = straight_line();
+    let task = Task::builder(&NAMES)
+        .always(0.0, 4.0, Predicate::half_plane(&["px"], &[1.0], 1.0))
+        .always(1.5, 4.0, Predicate::half_plane(&["px"], &[1.0], 1.0))
+        .always(0.5, 4.0, Predicate::half_plane(&["px"], &[1.0], 3.0))
+        .always(2.01, 4.0, Predicate::half_plane(&["px"], &[1.0], 2.0))
+        .build()
+        .unwrap();
+    let found = window_start_violations(&task, &times, &states);
+    assert_eq!(found.len(), 2, "{found:?}");
+    assert_eq!((found[0].part, found[0].time), (1, 1.5));
+    assert!((found[0].value + 0.5).abs() < 1e-12);
+    assert_eq!(found[1].part, 3);
+    assert!(
+        (found[1].time - 2.05).abs() < 1e-12,
+        "next sample after 2.01"
+    );
+    assert!((found[1].value + 0.05).abs() < 1e-12);
+    assert!(found[0].to_string().starts_with(
+        "part 2 G[1.5, 4] is violated at its window's start: h = -0.500000 < 0 at t = 1.5"
+    ));
+    // From an initial state only windows opening at 0 can be judged.
+    let at_start = window_start_violations(&task, &[0.0], &[2.0, 0.0, 0.0, 0.0]);
+    assert_eq!(at_start.len(), 1);
+    assert_eq!(at_start[0].part, 0);
 }
