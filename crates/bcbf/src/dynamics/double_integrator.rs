@@ -1,5 +1,8 @@
 //! The `d`-dimensional double integrator `ṗ = v`, `v̇ = u` with its exact zero-order-hold
 //! discretization `p⁺ = p + Δ v + ½ Δ² u`, `v⁺ = v + Δ u`.
+//!
+//! Braking: `u = clamp(−k v)` per axis. Go-to-goal: the saturated PD law
+//! `u = clamp(k_p (goal − p) − k_d v)` per axis, critically damped by default (`k_d = 2 √k_p`).
 
 use super::Plant;
 use nalgebra::DMatrix;
@@ -13,8 +16,13 @@ pub struct DoubleIntegrator {
     input_names: Vec<String>,
     position: Vec<usize>,
     velocity: Vec<usize>,
-    /// Gain `k` of the braking policy `u = clamp(−k v)` (1/s).
+    /// Gain `k` of the braking policy `u = clamp(−k v)` (1/s, default 5).
     pub brake_gain: f64,
+    /// Position gain `k_p` of the go-to-goal policy `u = clamp(k_p (goal − p) − k_d v)` (1/s², default
+    /// 4: natural frequency 2 rad/s).
+    pub goal_kp: f64,
+    /// Velocity gain `k_d` of the go-to-goal policy (1/s, default 4 = `2 √k_p`, critically damped).
+    pub goal_kd: f64,
 }
 
 const AXES: [&str; 3] = ["x", "y", "z"];
@@ -39,6 +47,8 @@ impl DoubleIntegrator {
             position: (0..dim).collect(),
             velocity: (dim..2 * dim).collect(),
             brake_gain: 5.0,
+            goal_kp: 4.0,
+            goal_kd: 4.0,
         }
     }
 
@@ -112,6 +122,46 @@ impl Plant for DoubleIntegrator {
             b[(i, i)] = 0.5 * dt * dt;
             b[(d + i, i)] = dt;
         }
+    }
+
+    fn is_linear(&self) -> bool {
+        true
+    }
+
+    fn vector_field_jacobians(
+        &self,
+        _x: &[f64],
+        _u: &[f64],
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+    ) -> bool {
+        a.fill(0.0);
+        for i in 0..self.dim {
+            a[(i, self.dim + i)] = 1.0;
+        }
+        self.input_matrix(&[], b);
+        true
+    }
+
+    fn goal_policy(
+        &self,
+        x: &[f64],
+        goal: &[f64],
+        lower: &[f64],
+        upper: &[f64],
+        u: &mut [f64],
+        jac: &mut DMatrix<f64>,
+    ) -> bool {
+        let d = self.dim;
+        debug_assert_eq!(goal.len(), d);
+        jac.fill(0.0);
+        for i in 0..d {
+            u[i] = self.goal_kp * (goal[i] - x[i]) - self.goal_kd * x[d + i];
+            jac[(i, i)] = -self.goal_kp;
+            jac[(i, d + i)] = -self.goal_kd;
+        }
+        super::saturate(lower, upper, u, jac);
+        true
     }
 
     fn braking_policy(

@@ -2,13 +2,80 @@
 //!
 //! A [`Plant`] gives `f`, `g`, a one-step map `x⁺ = F_Δ(x, u)` with exact Jacobians (for the MPC
 //! backup and the sensitivity recursion, docs/method.md), and a braking policy for the safety backup
-//! (docs/method.md). Plants without an exact discretization use [`rk4_step`].
+//! (docs/method.md), and optionally a go-to-goal feedback policy (an alternative backup for an
+//! Eventually part). Every model and its parameters are described in docs/models.md.
+//!
+//! | model | state | input | step |
+//! |---|---|---|---|
+//! | [`SingleIntegrator`] | `px, py` | `vx, vy` | exact |
+//! | [`DoubleIntegrator`] | `px, py[, pz], vx, vy[, vz]` | `ax, ay[, az]` | exact (zero-order hold) |
+//! | [`Unicycle`] | `px, py, theta` | `v, omega` | RK4 |
+//! | [`DynamicUnicycle`] | `px, py, theta, v` | `a, omega` | RK4 |
+//! | [`PlanarQuadrotor`] | `px, pz, theta, vx, vz, omega` | `t1, t2` | RK4 |
+//!
+//! The nonlinear models write their vector field once over dual numbers ([`DualField`]); their step
+//! is RK4 with a fixed number of substeps and their Jacobians are that same RK4 run on dual numbers
+//! ([`rk4_field_jacobians`]), exact to rounding. The per-step path of every model uses stack buffers
+//! of at most [`MAX_DIM`] entries and allocates nothing.
 
 mod double_integrator;
+mod dual_rk4;
+mod dynamic_unicycle;
+mod planar_quadrotor;
+mod policy;
+mod single_integrator;
+mod unicycle;
 
 pub use double_integrator::DoubleIntegrator;
+pub use dual_rk4::{
+    field_drift, field_input_matrix, field_jacobians, rk4_dual, rk4_field_jacobians,
+    rk4_field_step, DualField,
+};
+pub use dynamic_unicycle::{DynamicUnicycle, DynamicUnicycleParams};
+pub use planar_quadrotor::{PlanarQuadrotor, PlanarQuadrotorParams};
+pub use policy::{clamped_policy, saturate};
+pub use single_integrator::SingleIntegrator;
+pub use unicycle::{Unicycle, UnicycleParams};
 
 use nalgebra::DMatrix;
+
+/// The largest state dimension and the largest input dimension a model built on [`DualField`] or
+/// [`clamped_policy`] may have: the size of their stack buffers.
+pub const MAX_DIM: usize = 16;
+
+/// A model parameter out of its range, found by a params struct's `validate()`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("model.{field}: {message}")]
+pub struct ParamError {
+    /// The parameter's name, the params struct field and the scenario key in `[model]`.
+    pub field: &'static str,
+    /// What is wrong, with the value found.
+    pub message: String,
+}
+
+/// `Ok` if `value` is finite and positive, else a [`ParamError`] for `field`.
+pub(crate) fn check_positive(field: &'static str, value: f64) -> Result<(), ParamError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ParamError {
+            field,
+            message: format!("must be positive, got {value}"),
+        })
+    }
+}
+
+/// `Ok` if `value` is at least 1, else a [`ParamError`] for `field`.
+pub(crate) fn check_count(field: &'static str, value: usize) -> Result<(), ParamError> {
+    if (1..=1000).contains(&value) {
+        Ok(())
+    } else {
+        Err(ParamError {
+            field,
+            message: format!("must be between 1 and 1000, got {value}"),
+        })
+    }
+}
 
 /// A control-affine plant `ẋ = f(x) + g(x) u`.
 ///
@@ -66,6 +133,41 @@ pub trait Plant: Send + Sync {
         u: &mut [f64],
         jac: &mut DMatrix<f64>,
     );
+
+    /// Whether `F_Δ` is linear in `(x, u)` (then the MPC needs no trust region). Default `false`.
+    fn is_linear(&self) -> bool {
+        false
+    }
+
+    /// The continuous-time Jacobians `∂(f + g u)/∂x` into `a` (`n × n`) and `∂(f + g u)/∂u = g(x)`
+    /// into `b` (`n × m`) at `(x, u)`. Returns `false` (and leaves both untouched) if the plant does
+    /// not provide them; every model in this module does.
+    fn vector_field_jacobians(
+        &self,
+        _x: &[f64],
+        _u: &[f64],
+        _a: &mut DMatrix<f64>,
+        _b: &mut DMatrix<f64>,
+    ) -> bool {
+        false
+    }
+
+    /// A go-to-goal feedback policy `π_goal(x)` that drives the position `p` (the components
+    /// [`position`](Plant::position)) to `goal` (same length) and comes to rest there, inside the input
+    /// box `[lower, upper]`. Writes the input into `u` and `∂π/∂x` (`m × n`) into `jac` and returns
+    /// `true`; returns `false` (leaving `u`, `jac` untouched) if the plant has no such policy (the
+    /// default). Each model documents its gains and its non-smooth points.
+    fn goal_policy(
+        &self,
+        _x: &[f64],
+        _goal: &[f64],
+        _lower: &[f64],
+        _upper: &[f64],
+        _u: &mut [f64],
+        _jac: &mut DMatrix<f64>,
+    ) -> bool {
+        false
+    }
 }
 
 /// One classical Runge–Kutta step of `ẋ = f(x) + g(x) u` with `u` held; `work` needs `5n` entries.

@@ -1,0 +1,190 @@
+//! RK4 on dual numbers: one integrator for the one-step map `F_Δ` of a nonlinear plant and for its
+//! exact Jacobians.
+//!
+//! A nonlinear model writes its vector field once, generically over the scalar type
+//! ([`DualField`]). With `f64` the classical Runge–Kutta scheme gives `x⁺ = F_Δ(x, u)`; with
+//! [`Dual64`] seeded on one component of `(x, u)` the *same* arithmetic gives one column of
+//! `∂F_Δ/∂x` or `∂F_Δ/∂u` — forward-mode automatic differentiation of the discrete map, exact to
+//! rounding (not the derivative of the ODE solution, but of the scheme the controller actually uses).
+//! `n + m` passes give both Jacobians. Everything runs on fixed-size stack buffers of
+//! [`MAX_DIM`] entries: nothing allocates.
+
+use super::MAX_DIM;
+use nalgebra::DMatrix;
+use num_dual::{Dual64, DualNum};
+
+/// A control-affine vector field `ẋ = f(x) + g(x) u` written once for any scalar type, so that the
+/// same code gives values (`f64`) and exact derivatives (dual numbers).
+pub trait DualField {
+    /// State dimension `n` (at most [`MAX_DIM`]).
+    fn field_state_dim(&self) -> usize;
+    /// Input dimension `m` (at most [`MAX_DIM`]).
+    fn field_input_dim(&self) -> usize;
+    /// `ẋ = f(x) + g(x) u` into `out` (length `n`); must be affine in `u`.
+    fn field<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], out: &mut [D]);
+}
+
+/// `substeps` classical Runge–Kutta steps of length `dt / substeps` with `u` held, on any scalar type.
+///
+/// # Panics
+/// If `n` exceeds [`MAX_DIM`] or `substeps` is 0.
+pub fn rk4_dual<F: DualField + ?Sized, D: DualNum<Primitive = f64> + Copy>(
+    field: &F,
+    x: &[D],
+    u: &[D],
+    dt: f64,
+    substeps: usize,
+    out: &mut [D],
+) {
+    let n = x.len();
+    assert!(
+        n <= MAX_DIM && substeps > 0,
+        "rk4_dual: n ≤ MAX_DIM and substeps ≥ 1"
+    );
+    debug_assert_eq!(out.len(), n);
+    let h = dt / substeps as f64;
+    let zero = D::zero();
+    let (mut k1, mut k2, mut k3, mut k4, mut tmp) = (
+        [zero; MAX_DIM],
+        [zero; MAX_DIM],
+        [zero; MAX_DIM],
+        [zero; MAX_DIM],
+        [zero; MAX_DIM],
+    );
+    out.copy_from_slice(x);
+    for _ in 0..substeps {
+        field.field(out, u, &mut k1[..n]);
+        axpy_into(&mut tmp[..n], out, 0.5 * h, &k1[..n]);
+        field.field(&tmp[..n], u, &mut k2[..n]);
+        axpy_into(&mut tmp[..n], out, 0.5 * h, &k2[..n]);
+        field.field(&tmp[..n], u, &mut k3[..n]);
+        axpy_into(&mut tmp[..n], out, h, &k3[..n]);
+        field.field(&tmp[..n], u, &mut k4[..n]);
+        for i in 0..n {
+            out[i] += (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (h / 6.0);
+        }
+    }
+}
+
+fn axpy_into<D: DualNum<Primitive = f64> + Copy>(out: &mut [D], x: &[D], a: f64, y: &[D]) {
+    out.iter_mut()
+        .zip(x.iter().zip(y))
+        .for_each(|(o, (&xi, &yi))| *o = xi + yi * a);
+}
+
+/// Seeds `x` and `u` as dual numbers with the derivative direction on component `seed` of `(x, u)`
+/// (`seed < n` is a state, otherwise input `seed − n`).
+fn seeded(x: &[f64], u: &[f64], seed: usize) -> ([Dual64; MAX_DIM], [Dual64; MAX_DIM]) {
+    let n = x.len();
+    let (mut xd, mut ud) = (
+        [Dual64::from_re(0.0); MAX_DIM],
+        [Dual64::from_re(0.0); MAX_DIM],
+    );
+    for (i, &xi) in x.iter().enumerate() {
+        xd[i] = Dual64::new(xi, if i == seed { 1.0 } else { 0.0 });
+    }
+    for (j, &uj) in u.iter().enumerate() {
+        ud[j] = Dual64::new(uj, if n + j == seed { 1.0 } else { 0.0 });
+    }
+    (xd, ud)
+}
+
+/// Calls `map(x, u, out)` on dual numbers once per component of `(x, u)` and writes the columns of
+/// `∂map/∂x` into `a` (`n × n`) and `∂map/∂u` into `b` (`n × m`).
+fn dual_jacobians(
+    x: &[f64],
+    u: &[f64],
+    a: &mut DMatrix<f64>,
+    b: &mut DMatrix<f64>,
+    mut map: impl FnMut(&[Dual64], &[Dual64], &mut [Dual64]),
+) {
+    let (n, m) = (x.len(), u.len());
+    assert!(
+        n <= MAX_DIM && m <= MAX_DIM,
+        "state and input dimensions are at most MAX_DIM"
+    );
+    debug_assert_eq!(a.shape(), (n, n));
+    debug_assert_eq!(b.shape(), (n, m));
+    let mut out = [Dual64::from_re(0.0); MAX_DIM];
+    for seed in 0..n + m {
+        let (xd, ud) = seeded(x, u, seed);
+        map(&xd[..n], &ud[..m], &mut out[..n]);
+        for (i, o) in out[..n].iter().enumerate() {
+            if seed < n {
+                a[(i, seed)] = o.eps;
+            } else {
+                b[(i, seed - n)] = o.eps;
+            }
+        }
+    }
+}
+
+/// The RK4 one-step map `F_Δ(x, u)` on `f64` (see [`rk4_dual`]).
+pub fn rk4_field_step<F: DualField + ?Sized>(
+    field: &F,
+    x: &[f64],
+    u: &[f64],
+    dt: f64,
+    substeps: usize,
+    out: &mut [f64],
+) {
+    rk4_dual(field, x, u, dt, substeps, out);
+}
+
+/// The exact Jacobians `A = ∂F_Δ/∂x` and `B = ∂F_Δ/∂u` of the RK4 map [`rk4_field_step`], by
+/// `n + m` forward passes on [`Dual64`].
+pub fn rk4_field_jacobians<F: DualField + ?Sized>(
+    field: &F,
+    x: &[f64],
+    u: &[f64],
+    dt: f64,
+    substeps: usize,
+    a: &mut DMatrix<f64>,
+    b: &mut DMatrix<f64>,
+) {
+    dual_jacobians(x, u, a, b, |xd, ud, out| {
+        rk4_dual(field, xd, ud, dt, substeps, out)
+    });
+}
+
+/// The continuous-time Jacobians `∂(f + g u)/∂x` (`n × n`) and `∂(f + g u)/∂u = g(x)` (`n × m`).
+pub fn field_jacobians<F: DualField + ?Sized>(
+    field: &F,
+    x: &[f64],
+    u: &[f64],
+    a: &mut DMatrix<f64>,
+    b: &mut DMatrix<f64>,
+) {
+    dual_jacobians(x, u, a, b, |xd, ud, out| field.field(xd, ud, out));
+}
+
+/// The drift `f(x)`: the field at `u = 0`.
+pub fn field_drift<F: DualField + ?Sized>(field: &F, x: &[f64], out: &mut [f64]) {
+    let m = field.field_input_dim();
+    assert!(m <= MAX_DIM, "input dimension is at most MAX_DIM");
+    field.field(x, &[0.0; MAX_DIM][..m], out);
+}
+
+/// The input matrix `g(x) = ∂(f + g u)/∂u` (`n × m`), exact by `m` dual passes (the field is affine
+/// in `u`, so the derivative does not depend on the `u` it is taken at).
+pub fn field_input_matrix<F: DualField + ?Sized>(field: &F, x: &[f64], out: &mut DMatrix<f64>) {
+    let (n, m) = (x.len(), field.field_input_dim());
+    assert!(
+        n <= MAX_DIM && m <= MAX_DIM,
+        "state and input dimensions are at most MAX_DIM"
+    );
+    debug_assert_eq!(out.shape(), (n, m));
+    let mut f = [Dual64::from_re(0.0); MAX_DIM];
+    let mut xd = [Dual64::from_re(0.0); MAX_DIM];
+    x.iter()
+        .zip(xd.iter_mut())
+        .for_each(|(&xi, d)| *d = Dual64::from_re(xi));
+    for j in 0..m {
+        let mut ud = [Dual64::from_re(0.0); MAX_DIM];
+        ud[j] = Dual64::new(0.0, 1.0);
+        field.field(&xd[..n], &ud[..m], &mut f[..n]);
+        for (i, fi) in f[..n].iter().enumerate() {
+            out[(i, j)] = fi.eps;
+        }
+    }
+}
