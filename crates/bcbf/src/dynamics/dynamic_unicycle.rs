@@ -9,10 +9,11 @@
 //! `v_d = k_v e_f` (`e_f` the distance to the goal ahead of the robot) and the turn rate; a speed loop
 //! tracks it:
 //!
-//! `a = clamp(k_a (k_v e_f − v))`, `ω = clamp(k_ω α)`, `α = atan2(e_l, e_f)` the bearing of the goal.
+//! `a = clamp(k_a (k_v e_f − v))`, `ω = clamp(k_ω α ρ² / (ρ² + r²))`, with `α = atan2(e_l, e_f)` the
+//! bearing of the goal and `ρ` its distance; the turn fades out within the goal radius `r`.
 //!
-//! Non-smooth points, as for the kinematic unicycle: the goal itself (`ω = 0` with a zero
-//! derivative there) and the half-line straight behind the robot, where `α` jumps between `±π`.
+//! Non-smooth, as for the kinematic unicycle: only the half-line straight behind the robot, where
+//! `α` jumps between `±π` (at the goal itself `ω` is continuous with a zero derivative).
 
 use super::unicycle::goal_bearing;
 use super::{
@@ -33,8 +34,13 @@ pub struct DynamicUnicycleParams {
     pub goal_speed_gain: f64,
     /// Go-to-goal speed-loop gain `k_a` in `a = k_a (v_d − v)` (1/s, default 3).
     pub goal_accel_gain: f64,
-    /// Go-to-goal turn gain `k_ω` in `ω = k_ω α` (1/s, default 3; keep it above `goal_speed_gain`).
+    /// Go-to-goal turn gain `k_ω` in `ω = k_ω α ρ² / (ρ² + r²)` (1/s, default 3; keep it above
+    /// `goal_speed_gain`).
     pub goal_turn_gain: f64,
+    /// Radius `r` inside which the go-to-goal turn rate fades out, `ω = k_ω α ρ² / (ρ² + r²)` with
+    /// `ρ` the distance to the goal, so the robot does not spin on the goal where the bearing `α` is
+    /// undefined (m, default 0.05).
+    pub goal_radius: f64,
 }
 
 impl Default for DynamicUnicycleParams {
@@ -45,6 +51,7 @@ impl Default for DynamicUnicycleParams {
             goal_speed_gain: 1.0,
             goal_accel_gain: 3.0,
             goal_turn_gain: 3.0,
+            goal_radius: 0.05,
         }
     }
 }
@@ -56,7 +63,8 @@ impl DynamicUnicycleParams {
         check_positive("brake_gain", self.brake_gain)?;
         check_positive("goal_speed_gain", self.goal_speed_gain)?;
         check_positive("goal_accel_gain", self.goal_accel_gain)?;
-        check_positive("goal_turn_gain", self.goal_turn_gain)
+        check_positive("goal_turn_gain", self.goal_turn_gain)?;
+        check_positive("goal_radius", self.goal_radius)
     }
 }
 
@@ -183,9 +191,9 @@ impl Plant for DynamicUnicycle {
         debug_assert_eq!(goal.len(), 2);
         let p = &self.params;
         clamped_policy(x, lower, upper, u, jac, |xd: &[Dual64], out| {
-            let (ahead, alpha) = goal_bearing(xd[0], xd[1], xd[2], goal);
+            let (ahead, turn) = goal_bearing(xd[0], xd[1], xd[2], goal, p.goal_radius);
             out[0] = (ahead * p.goal_speed_gain - xd[3]) * p.goal_accel_gain;
-            out[1] = alpha * p.goal_turn_gain;
+            out[1] = turn * p.goal_turn_gain;
         });
         true
     }

@@ -44,9 +44,9 @@ pub struct PlanarQuadrotorParams {
     pub substeps: usize,
     /// Braking gain `k_b` in the desired acceleration `a = −k_b v` (1/s, default 2).
     pub brake_gain: f64,
-    /// Attitude gain `k_θ` (1/s², default 16: 4 rad/s).
+    /// Attitude gain `k_θ` (1/s², default 36: 6 rad/s).
     pub attitude_kp: f64,
-    /// Attitude rate gain `k_ω` (1/s, default 8 = `2 √k_θ`, critically damped).
+    /// Attitude rate gain `k_ω` (1/s, default 12 = `2 √k_θ`, critically damped).
     pub attitude_kd: f64,
     /// Largest commanded tilt `θ_max` (rad, default 0.5).
     pub max_tilt: f64,
@@ -65,8 +65,8 @@ impl Default for PlanarQuadrotorParams {
             gravity: 9.81,
             substeps: 2,
             brake_gain: 2.0,
-            attitude_kp: 16.0,
-            attitude_kd: 8.0,
+            attitude_kp: 36.0,
+            attitude_kd: 12.0,
             max_tilt: 0.5,
             goal_kp: 2.25,
             goal_kd: 3.0,

@@ -7,13 +7,16 @@
 //! Go-to-goal, in the body frame: with `e = goal − p` seen from the robot, `e_f = cos θ e_x + sin θ e_y`
 //! (ahead), `e_l = −sin θ e_x + cos θ e_y` (to the left) and the bearing `α = atan2(e_l, e_f)`,
 //!
-//! `v = clamp(k_v e_f)` (`= k_v ‖e‖ cos α`), `ω = clamp(k_ω α)`.
+//! `v = clamp(k_v e_f)` (`= k_v ρ cos α`, `ρ = ‖e‖`), `ω = clamp(k_ω α ρ² / (ρ² + r²))`.
 //!
-//! With `k_ω > k_v` the bearing decays (`α̇ = k_v sin α cos α − k_ω α` while unsaturated) and the
-//! distance never grows (`ρ̇ = −k_v ρ cos² α`). Non-smooth points: the goal itself (`e = 0`, where the
-//! policy returns `ω = 0` with a zero derivative) and the half-line straight behind the robot
-//! (`e_f < 0`, `e_l = 0`), where `α` jumps between `±π`; elsewhere the Jacobian is exact, and it
-//! grows like `1/‖e‖` near the goal.
+//! Away from the goal (`ρ ≫ r`) and with `k_ω > k_v` the bearing decays
+//! (`α̇ = k_v sin α cos α − k_ω α` while unsaturated) and the distance never grows
+//! (`ρ̇ = −k_v ρ cos² α`); a negative `v` (reversing) is used only if the input box allows it,
+//! otherwise the robot turns on the spot first. Within the goal radius `r` the turn fades out, so
+//! the robot does not spin on the goal, where the bearing is undefined; `ω` is continuous there
+//! with a zero derivative at the goal itself. The one non-smooth set is the half-line straight
+//! behind the robot (`e_f < 0`, `e_l = 0`), where `α` jumps between `±π`; elsewhere the Jacobian is
+//! exact.
 
 use super::{
     check_count, check_positive, clamped_policy, field_drift, field_input_matrix, field_jacobians,
@@ -29,8 +32,13 @@ pub struct UnicycleParams {
     pub substeps: usize,
     /// Go-to-goal speed gain `k_v` in `v = k_v e_f` (1/s, default 1).
     pub goal_speed_gain: f64,
-    /// Go-to-goal turn gain `k_ω` in `ω = k_ω α` (1/s, default 3; keep it above `goal_speed_gain`).
+    /// Go-to-goal turn gain `k_ω` in `ω = k_ω α ρ² / (ρ² + r²)` (1/s, default 3; keep it above
+    /// `goal_speed_gain`).
     pub goal_turn_gain: f64,
+    /// Radius `r` inside which the go-to-goal turn rate fades out, `ω = k_ω α ρ² / (ρ² + r²)` with
+    /// `ρ` the distance to the goal, so the robot does not spin on the goal where the bearing `α` is
+    /// undefined (m, default 0.05).
+    pub goal_radius: f64,
 }
 
 impl Default for UnicycleParams {
@@ -39,6 +47,7 @@ impl Default for UnicycleParams {
             substeps: 1,
             goal_speed_gain: 1.0,
             goal_turn_gain: 3.0,
+            goal_radius: 0.05,
         }
     }
 }
@@ -48,7 +57,8 @@ impl UnicycleParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         check_count("substeps", self.substeps)?;
         check_positive("goal_speed_gain", self.goal_speed_gain)?;
-        check_positive("goal_turn_gain", self.goal_turn_gain)
+        check_positive("goal_turn_gain", self.goal_turn_gain)?;
+        check_positive("goal_radius", self.goal_radius)
     }
 }
 
@@ -97,25 +107,26 @@ impl DualField for Unicycle {
     }
 }
 
-/// The goal seen from a robot at `(px, py)` with heading `theta`: the distance ahead `e_f`, and the
-/// bearing `α = atan2(e_l, e_f)` (0 at the goal itself, where it is undefined).
+/// The goal seen from a robot at `(px, py)` with heading `theta`: the distance ahead `e_f` and the
+/// faded bearing `α ρ² / (ρ² + r²)` (`α = atan2(e_l, e_f)`, `ρ` the distance, `r = radius`), which
+/// tends to 0 at the goal, where `α` itself is undefined (exactly 0 there).
 pub(crate) fn goal_bearing<D: DualNum<Primitive = f64> + Copy>(
     px: D,
     py: D,
     theta: D,
     goal: &[f64],
+    radius: f64,
 ) -> (D, D) {
     let (ex, ey) = (-px + goal[0], -py + goal[1]);
     let (s, c) = theta.sin_cos();
     let ahead = c * ex + s * ey;
     let left = c * ey - s * ex;
-    let at_goal = ex.re() == 0.0 && ey.re() == 0.0;
-    let alpha = if at_goal {
-        D::zero()
-    } else {
-        left.atan2(ahead)
-    };
-    (ahead, alpha)
+    let distance_sq = ex * ex + ey * ey;
+    if distance_sq.re() == 0.0 {
+        return (ahead, D::zero());
+    }
+    let fade = distance_sq / (distance_sq + radius * radius);
+    (ahead, left.atan2(ahead) * fade)
 }
 
 impl Plant for Unicycle {
@@ -192,9 +203,9 @@ impl Plant for Unicycle {
         debug_assert_eq!(goal.len(), 2);
         let p = &self.params;
         clamped_policy(x, lower, upper, u, jac, |xd: &[Dual64], out| {
-            let (ahead, alpha) = goal_bearing(xd[0], xd[1], xd[2], goal);
+            let (ahead, turn) = goal_bearing(xd[0], xd[1], xd[2], goal, p.goal_radius);
             out[0] = ahead * p.goal_speed_gain;
-            out[1] = alpha * p.goal_turn_gain;
+            out[1] = turn * p.goal_turn_gain;
         });
         true
     }
