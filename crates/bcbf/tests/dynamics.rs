@@ -6,8 +6,9 @@
 //! loop; and the per-step path allocates nothing.
 
 use bcbf::dynamics::{
-    rk4_field_step, rk4_step, DoubleIntegrator, DualField, DynamicUnicycle, DynamicUnicycleParams,
-    PlanarQuadrotor, PlanarQuadrotorParams, Plant, SingleIntegrator, Unicycle, UnicycleParams,
+    rk4_field_jacobians, rk4_field_jacobians_vec, rk4_field_step, rk4_step, DoubleIntegrator,
+    DualField, DynamicUnicycle, DynamicUnicycleParams, PlanarQuadrotor, PlanarQuadrotorParams,
+    Plant, SingleIntegrator, Unicycle, UnicycleParams,
 };
 use nalgebra::DMatrix;
 use proptest::prelude::*;
@@ -60,7 +61,7 @@ fn cases() -> Vec<Case> {
             lower: vec![-1.5, -2.0],
             upper: vec![1.5, 2.0],
             state_scale: 4.0,
-            // Facing the goal, sideways, facing away.
+            // The goal straight ahead, behind-left (135°), nearly straight behind (170°).
             starts: vec![
                 vec![-3.0, 0.0, 0.0],
                 vec![2.0, -2.0, 0.0],
@@ -433,6 +434,31 @@ fn rk4_converges_at_fourth_order() {
         &[2.3, 2.6],
         0.25,
         2,
+    );
+}
+
+/// The one-pass vector-dual Jacobians (what the models use) equal the `n + m` scalar-dual passes.
+#[test]
+fn vector_and_scalar_dual_jacobians_agree() {
+    fn check<F: DualField, const NM: usize>(model: &F, x: &[f64], u: &[f64]) {
+        let (n, m) = (x.len(), u.len());
+        let (mut a1, mut b1) = (DMatrix::zeros(n, n), DMatrix::zeros(n, m));
+        let (mut a2, mut b2) = (DMatrix::zeros(n, n), DMatrix::zeros(n, m));
+        rk4_field_jacobians(model, x, u, 0.1, 3, &mut a1, &mut b1);
+        rk4_field_jacobians_vec::<F, NM>(model, x, u, 0.1, 3, &mut a2, &mut b2);
+        assert!((&a1 - &a2).amax() <= 1e-13 * (1.0 + a1.amax()));
+        assert!((&b1 - &b2).amax() <= 1e-13 * (1.0 + b1.amax()));
+    }
+    check::<_, 5>(&Unicycle::default(), &[0.5, -1.0, 0.3], &[1.5, 2.0]);
+    check::<_, 6>(
+        &DynamicUnicycle::default(),
+        &[0.5, -1.0, 0.3, 1.0],
+        &[1.0, 2.0],
+    );
+    check::<_, 8>(
+        &PlanarQuadrotor::default(),
+        &[0.0, 1.0, 0.3, 1.0, -0.5, 2.0],
+        &[2.3, 2.6],
     );
 }
 

@@ -52,6 +52,13 @@ impl DoubleIntegrator {
         }
     }
 
+    /// Checks the gains (all positive); the error names the field (the `[model]` key).
+    pub fn validate(&self) -> Result<(), super::ParamError> {
+        super::check_positive("brake_gain", self.brake_gain)?;
+        super::check_positive("goal_kp", self.goal_kp)?;
+        super::check_positive("goal_kd", self.goal_kd)
+    }
+
     /// The 2-D model of the paper, `x = [px, py, vx, vy]`, `u = [ax, ay]`.
     pub fn planar() -> Self {
         Self::new(2)

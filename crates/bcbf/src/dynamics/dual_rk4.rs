@@ -6,7 +6,10 @@
 //! [`Dual64`] seeded on one component of `(x, u)` the *same* arithmetic gives one column of
 //! `∂F_Δ/∂x` or `∂F_Δ/∂u` — forward-mode automatic differentiation of the discrete map, exact to
 //! rounding (not the derivative of the ODE solution, but of the scheme the controller actually uses).
-//! `n + m` passes give both Jacobians. Everything runs on fixed-size stack buffers of
+//! `n + m` passes give both Jacobians ([`rk4_field_jacobians`]); one pass on a vector dual number
+//! with `n + m` directions gives the same numbers about three times faster
+//! ([`rk4_field_jacobians_vec`], which the models use: the sines and cosines are evaluated once
+//! instead of `n + m` times). Everything runs on fixed-size stack buffers of
 //! [`MAX_DIM`] entries: nothing allocates.
 
 use super::MAX_DIM;
@@ -185,6 +188,50 @@ pub fn field_input_matrix<F: DualField + ?Sized>(field: &F, x: &[f64], out: &mut
         field.field(&xd[..n], &ud[..m], &mut f[..n]);
         for (i, fi) in f[..n].iter().enumerate() {
             out[(i, j)] = fi.eps;
+        }
+    }
+}
+
+/// [`rk4_field_jacobians`] in one forward pass on a vector dual number (`DualSVec64<NM>`, on the
+/// stack) with `NM = n + m` directions.
+///
+/// # Panics
+/// If `NM ≠ n + m`.
+pub fn rk4_field_jacobians_vec<F: DualField + ?Sized, const NM: usize>(
+    field: &F,
+    x: &[f64],
+    u: &[f64],
+    dt: f64,
+    substeps: usize,
+    a: &mut DMatrix<f64>,
+    b: &mut DMatrix<f64>,
+) {
+    use num_dual::DualSVec64;
+    let (n, m) = (x.len(), u.len());
+    assert!(n + m == NM && n <= MAX_DIM && m <= MAX_DIM, "NM = n + m");
+    let zero = DualSVec64::<NM>::from_re(0.0);
+    let (mut xd, mut ud, mut out) = ([zero; MAX_DIM], [zero; MAX_DIM], [zero; MAX_DIM]);
+    for (i, &xi) in x.iter().enumerate() {
+        xd[i] = DualSVec64::from_re(xi).derivative(i);
+    }
+    for (j, &uj) in u.iter().enumerate() {
+        ud[j] = DualSVec64::from_re(uj).derivative(n + j);
+    }
+    rk4_dual(field, &xd[..n], &ud[..m], dt, substeps, &mut out[..n]);
+    for (i, o) in out[..n].iter().enumerate() {
+        match &o.eps.0 {
+            Some(eps) => {
+                for k in 0..n {
+                    a[(i, k)] = eps[k];
+                }
+                for j in 0..m {
+                    b[(i, j)] = eps[n + j];
+                }
+            }
+            None => {
+                a.row_mut(i).fill(0.0);
+                b.row_mut(i).fill(0.0);
+            }
         }
     }
 }

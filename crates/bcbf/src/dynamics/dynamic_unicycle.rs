@@ -1,6 +1,8 @@
 //! The dynamic unicycle `ṗx = v cos θ`, `ṗy = v sin θ`, `θ̇ = ω`, `v̇ = a`: the forward speed is a
 //! state and the inputs are the forward acceleration and the turn rate. Discretized by RK4
-//! ([`rk4_field_step`](super::rk4_field_step)) with exact dual-number Jacobians.
+//! ([`rk4_field_step`](super::rk4_field_step)) with exact
+//! dual-number Jacobians (one vector-dual pass,
+//! [`rk4_field_jacobians_vec`](super::rk4_field_jacobians_vec)).
 //!
 //! Braking: `a = clamp(−k_b v)`, `ω = clamp(0)` — a straight-line stop; the speed decays
 //! exponentially (linearly while `a` saturates). Kinks only where `a` saturates.
@@ -18,7 +20,7 @@
 use super::unicycle::goal_bearing;
 use super::{
     check_count, check_positive, clamped_policy, field_drift, field_input_matrix, field_jacobians,
-    rk4_field_jacobians, rk4_field_step, saturate, DualField, ParamError, Plant,
+    rk4_field_jacobians_vec, rk4_field_step, saturate, DualField, ParamError, Plant,
 };
 use nalgebra::DMatrix;
 use num_dual::{Dual64, DualNum};
@@ -161,7 +163,7 @@ impl Plant for DynamicUnicycle {
         a: &mut DMatrix<f64>,
         b: &mut DMatrix<f64>,
     ) {
-        rk4_field_jacobians(self, x, u, dt, self.params.substeps, a, b);
+        rk4_field_jacobians_vec::<_, 6>(self, x, u, dt, self.params.substeps, a, b);
     }
 
     fn braking_policy(

@@ -15,8 +15,8 @@
 //!
 //! The nonlinear models write their vector field once over dual numbers ([`DualField`]); their step
 //! is RK4 with a fixed number of substeps and their Jacobians are that same RK4 run on dual numbers
-//! ([`rk4_field_jacobians`]), exact to rounding. The per-step path of every model uses stack buffers
-//! of at most [`MAX_DIM`] entries and allocates nothing.
+//! ([`rk4_field_jacobians_vec`], one pass on a vector dual number), exact to rounding. The per-step
+//! path of every model uses stack buffers of at most [`MAX_DIM`] entries and allocates nothing.
 
 mod double_integrator;
 mod dual_rk4;
@@ -29,7 +29,7 @@ mod unicycle;
 pub use double_integrator::DoubleIntegrator;
 pub use dual_rk4::{
     field_drift, field_input_matrix, field_jacobians, rk4_dual, rk4_field_jacobians,
-    rk4_field_step, DualField,
+    rk4_field_jacobians_vec, rk4_field_step, DualField,
 };
 pub use dynamic_unicycle::{DynamicUnicycle, DynamicUnicycleParams};
 pub use planar_quadrotor::{PlanarQuadrotor, PlanarQuadrotorParams};

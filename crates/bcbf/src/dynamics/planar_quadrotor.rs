@@ -7,7 +7,8 @@
 //! tilt points the thrust towards −x); rotor 1 sits at `−l` (left), rotor 2 at `+l` (right) along
 //! the body axis, so `t2 > t1` turns the vehicle counter-clockwise. Discretized by RK4
 //! ([`rk4_field_step`](super::rk4_field_step), default 2 substeps per step) with exact
-//! dual-number Jacobians.
+//! dual-number Jacobians (one vector-dual pass,
+//! [`rk4_field_jacobians_vec`](super::rk4_field_jacobians_vec)).
 //!
 //! Braking and go-to-goal share one saturated cascade: a desired acceleration `(a_x, a_z)` becomes
 //! a desired tilt `θ_d = −θ_max tanh(a_x / (g θ_max))` (≈ `−a_x / g` for small tilts, never beyond
@@ -22,7 +23,7 @@
 
 use super::{
     check_count, check_positive, clamped_policy, field_drift, field_input_matrix, field_jacobians,
-    rk4_field_jacobians, rk4_field_step, DualField, ParamError, Plant,
+    rk4_field_jacobians_vec, rk4_field_step, DualField, ParamError, Plant,
 };
 use nalgebra::DMatrix;
 use num_dual::{Dual64, DualNum};
@@ -212,7 +213,7 @@ impl Plant for PlanarQuadrotor {
         a: &mut DMatrix<f64>,
         b: &mut DMatrix<f64>,
     ) {
-        rk4_field_jacobians(self, x, u, dt, self.params.substeps, a, b);
+        rk4_field_jacobians_vec::<_, 8>(self, x, u, dt, self.params.substeps, a, b);
     }
 
     fn braking_policy(

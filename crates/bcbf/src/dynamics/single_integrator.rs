@@ -31,6 +31,11 @@ impl SingleIntegrator {
             goal_kp: 2.0,
         }
     }
+
+    /// Checks the gain (positive); the error names the field (the `[model]` key).
+    pub fn validate(&self) -> Result<(), super::ParamError> {
+        super::check_positive("goal_kp", self.goal_kp)
+    }
 }
 
 impl Default for SingleIntegrator {

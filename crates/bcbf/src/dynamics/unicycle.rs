@@ -1,6 +1,7 @@
 //! The kinematic unicycle `ṗx = v cos θ`, `ṗy = v sin θ`, `θ̇ = ω`: the inputs are the forward
 //! speed and the turn rate. Discretized by RK4 ([`rk4_field_step`](super::rk4_field_step)) with exact
-//! dual-number Jacobians.
+//! dual-number Jacobians (one vector-dual pass,
+//! [`rk4_field_jacobians_vec`](super::rk4_field_jacobians_vec)).
 //!
 //! Braking: `u = clamp(0)` — the robot stops as soon as the input is zero.
 //!
@@ -20,7 +21,7 @@
 
 use super::{
     check_count, check_positive, clamped_policy, field_drift, field_input_matrix, field_jacobians,
-    rk4_field_jacobians, rk4_field_step, saturate, DualField, ParamError, Plant,
+    rk4_field_jacobians_vec, rk4_field_step, saturate, DualField, ParamError, Plant,
 };
 use nalgebra::DMatrix;
 use num_dual::{Dual64, DualNum};
@@ -175,7 +176,7 @@ impl Plant for Unicycle {
         a: &mut DMatrix<f64>,
         b: &mut DMatrix<f64>,
     ) {
-        rk4_field_jacobians(self, x, u, dt, self.params.substeps, a, b);
+        rk4_field_jacobians_vec::<_, 5>(self, x, u, dt, self.params.substeps, a, b);
     }
 
     fn braking_policy(
