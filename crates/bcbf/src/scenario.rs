@@ -84,32 +84,202 @@ fn default_name() -> String {
     "scenario".into()
 }
 
-/// `[model]`.
+/// `[model]`: the kind and its parameters (`docs/models.md`). Which parameter keys are valid
+/// depends on the kind, so they are collected here and checked when the plant is built.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct ModelFile {
-    /// `double_integrator_2d` (default), `double_integrator_3d` or `double_integrator_1d`.
+    /// One of [`MODEL_KINDS`]; default `double_integrator_2d`.
     #[serde(default = "default_model")]
     pub kind: String,
-    /// Gain `k` of the braking policy `u = clamp(−k v)` in 1/s (default 5).
-    #[serde(default = "default_brake_gain")]
-    pub brake_gain: f64,
+    /// The kind's parameters (`mass = 0.5`, `brake_gain = 5`, ...); absent ones take the model's
+    /// defaults.
+    #[serde(flatten)]
+    pub params: toml::Table,
 }
+
+/// The model kinds a scenario can name.
+pub const MODEL_KINDS: [&str; 7] = [
+    "single_integrator_2d",
+    "double_integrator_1d",
+    "double_integrator_2d",
+    "double_integrator_3d",
+    "unicycle",
+    "dynamic_unicycle",
+    "planar_quadrotor",
+];
+
+/// Every parameter key of some model kind (for `--set model.KEY=...` on a key the file leaves out).
+const MODEL_KEYS: [&str; 15] = [
+    "arm",
+    "attitude_kd",
+    "attitude_kp",
+    "brake_gain",
+    "gravity",
+    "goal_accel_gain",
+    "goal_kd",
+    "goal_kp",
+    "goal_radius",
+    "goal_speed_gain",
+    "goal_turn_gain",
+    "inertia",
+    "mass",
+    "max_tilt",
+    "substeps",
+];
 
 fn default_model() -> String {
     "double_integrator_2d".into()
-}
-fn default_brake_gain() -> f64 {
-    5.0
 }
 
 impl Default for ModelFile {
     fn default() -> Self {
         ModelFile {
             kind: default_model(),
-            brake_gain: default_brake_gain(),
+            params: toml::Table::new(),
         }
     }
+}
+
+/// Reads a model's parameters from `[model]`, remembering which keys the kind has, so that a key
+/// of another kind (or a misspelt one) is rejected with the kind's keys.
+struct ModelParams<'a> {
+    kind: &'a str,
+    table: &'a toml::Table,
+    known: Vec<&'static str>,
+}
+
+impl<'a> ModelParams<'a> {
+    fn number(&mut self, key: &'static str, out: &mut f64) -> Result<(), (String, String)> {
+        self.known.push(key);
+        match self.table.get(key) {
+            None => Ok(()),
+            Some(toml::Value::Float(v)) => {
+                *out = *v;
+                Ok(())
+            }
+            Some(toml::Value::Integer(v)) => {
+                *out = *v as f64;
+                Ok(())
+            }
+            Some(other) => Err((
+                format!("model.{key}"),
+                format!("must be a number, got `{other}`"),
+            )),
+        }
+    }
+
+    fn count(&mut self, key: &'static str, out: &mut usize) -> Result<(), (String, String)> {
+        self.known.push(key);
+        match self.table.get(key) {
+            None => Ok(()),
+            Some(toml::Value::Integer(v)) if *v >= 0 => {
+                *out = *v as usize;
+                Ok(())
+            }
+            Some(other) => Err((
+                format!("model.{key}"),
+                format!("must be a whole number, got `{other}`"),
+            )),
+        }
+    }
+
+    /// Rejects keys the kind does not have, then runs the model's own range checks.
+    fn finish(
+        self,
+        validate: Result<(), crate::dynamics::ParamError>,
+    ) -> Result<(), (String, String)> {
+        if let Some(key) = self
+            .table
+            .keys()
+            .find(|k| !self.known.contains(&k.as_str()))
+        {
+            let mut known = self.known.clone();
+            known.sort_unstable();
+            let valid = if known.is_empty() {
+                "it has no parameters".to_string()
+            } else {
+                format!("its parameters are {}", known.join(", "))
+            };
+            return Err((
+                format!("model.{key}"),
+                format!("is not a parameter of model `{}`; {valid}", self.kind),
+            ));
+        }
+        validate.map_err(|e| (format!("model.{}", e.field), e.message))
+    }
+}
+
+/// Builds the plant of `[model]`.
+fn model_from(file: &ModelFile) -> Result<Box<dyn Plant>, (String, String)> {
+    use crate::dynamics::{
+        DynamicUnicycle, DynamicUnicycleParams, PlanarQuadrotor, PlanarQuadrotorParams,
+        SingleIntegrator, Unicycle, UnicycleParams,
+    };
+    let kind = file.kind.as_str();
+    let mut p = ModelParams {
+        kind,
+        table: &file.params,
+        known: Vec::new(),
+    };
+    Ok(match kind {
+        "single_integrator_2d" => {
+            let mut m = SingleIntegrator::new();
+            p.number("goal_kp", &mut m.goal_kp)?;
+            p.finish(m.validate())?;
+            Box::new(m)
+        }
+        "double_integrator_1d" | "double_integrator_2d" | "double_integrator_3d" => {
+            let dim = (kind.as_bytes()[18] - b'0') as usize;
+            let mut m = DoubleIntegrator::new(dim);
+            p.number("brake_gain", &mut m.brake_gain)?;
+            p.number("goal_kp", &mut m.goal_kp)?;
+            p.number("goal_kd", &mut m.goal_kd)?;
+            p.finish(m.validate())?;
+            Box::new(m)
+        }
+        "unicycle" => {
+            let mut q = UnicycleParams::default();
+            p.count("substeps", &mut q.substeps)?;
+            p.number("goal_speed_gain", &mut q.goal_speed_gain)?;
+            p.number("goal_turn_gain", &mut q.goal_turn_gain)?;
+            p.number("goal_radius", &mut q.goal_radius)?;
+            p.finish(q.validate())?;
+            Box::new(Unicycle::new(q))
+        }
+        "dynamic_unicycle" => {
+            let mut q = DynamicUnicycleParams::default();
+            p.count("substeps", &mut q.substeps)?;
+            p.number("brake_gain", &mut q.brake_gain)?;
+            p.number("goal_speed_gain", &mut q.goal_speed_gain)?;
+            p.number("goal_accel_gain", &mut q.goal_accel_gain)?;
+            p.number("goal_turn_gain", &mut q.goal_turn_gain)?;
+            p.number("goal_radius", &mut q.goal_radius)?;
+            p.finish(q.validate())?;
+            Box::new(DynamicUnicycle::new(q))
+        }
+        "planar_quadrotor" => {
+            let mut q = PlanarQuadrotorParams::default();
+            p.number("mass", &mut q.mass)?;
+            p.number("inertia", &mut q.inertia)?;
+            p.number("arm", &mut q.arm)?;
+            p.number("gravity", &mut q.gravity)?;
+            p.count("substeps", &mut q.substeps)?;
+            p.number("brake_gain", &mut q.brake_gain)?;
+            p.number("attitude_kp", &mut q.attitude_kp)?;
+            p.number("attitude_kd", &mut q.attitude_kd)?;
+            p.number("max_tilt", &mut q.max_tilt)?;
+            p.number("goal_kp", &mut q.goal_kp)?;
+            p.number("goal_kd", &mut q.goal_kd)?;
+            p.finish(q.validate())?;
+            Box::new(PlanarQuadrotor::new(q))
+        }
+        other => {
+            return Err((
+                "model.kind".into(),
+                format!("unknown model `{other}`; known: {}", MODEL_KINDS.join(", ")),
+            ))
+        }
+    })
 }
 
 /// `[initial]`.
@@ -547,6 +717,7 @@ fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), Scena
 fn optional_keys(table_path: &str) -> &'static [&'static str] {
     match table_path {
         "" => &["duration"],
+        "model" => &MODEL_KEYS,
         "initial" => &["state"],
         "input" => &["lower", "upper"],
         "reference" => &["u", "offset", "amplitude", "frequency", "phase", "value"],
@@ -649,23 +820,7 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
         field: field.to_string(),
         message,
     };
-    let plant: Box<dyn Plant> = match file.model.kind.as_str() {
-        "double_integrator_1d" | "double_integrator_2d" | "double_integrator_3d" => {
-            let dim = (file.model.kind.as_bytes()[18] - b'0') as usize;
-            let mut p = DoubleIntegrator::new(dim);
-            if !(file.model.brake_gain.is_finite() && file.model.brake_gain > 0.0) {
-                return Err(invalid("model.brake_gain", format!("must be positive, got {}", file.model.brake_gain)));
-            }
-            p.brake_gain = file.model.brake_gain;
-            Box::new(p)
-        }
-        other => {
-            return Err(invalid(
-                "model.kind",
-                format!("unknown model `{other}`; known: double_integrator_1d, double_integrator_2d, double_integrator_3d"),
-            ))
-        }
-    };
+    let plant = model_from(&file.model).map_err(|(f, msg)| invalid(&f, msg))?;
     let (n, m) = (plant.state_dim(), plant.input_dim());
     let settings = settings_from(&file, m).map_err(|e| invalid(&e.field, e.message))?;
     let bounds = InputBounds {

@@ -30,7 +30,7 @@ use super::conic::{linear_model, quiet_settings, Affine, ConicProgram, NodeState
 use super::{BackupPlan, Schedule};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
-use crate::sensitivity::RolloutWork;
+use crate::sensitivity::{rollout_closed_loop, RolloutWork};
 use crate::settings::{InputBounds, Settings};
 use crate::spec::{Predicate, Shape, StateFormula};
 use nalgebra::DMatrix;
@@ -38,6 +38,10 @@ use nalgebra::DMatrix;
 /// Weight of the small quadratic regularization on inputs and epigraph variables, which makes the
 /// optimal plan unique and keeps successive plans from jumping between equal-cost solutions.
 const REGULARIZATION: f64 = 1e-4;
+
+/// Weight of the proximal term on the inputs for nonlinear plants (per input², against the
+/// robustness weights `β`).
+const PROXIMAL_WEIGHT: f64 = 1.0;
 
 /// Penalty per unit of slack on a linearized Always constraint (an exact L1 penalty: far above the
 /// robustness weights, so slacks are zero whenever the linearized constraints can be met).
@@ -51,11 +55,16 @@ const TERMINAL_SLACK_WEIGHT: f64 = 1e3;
 const TERMINAL_TOLERANCE: f64 = 1e-6;
 
 /// The first trust-region radius, as a fraction of each input's range (halved every iteration);
-/// used only for problems with expression predicates.
+/// used for problems with expression predicates and for nonlinear plants, whose linearized
+/// dynamics hold only near the previous plan.
 const TRUST_START: f64 = 0.5;
 
 /// Largest slack for which an iterate counts as satisfying its Always constraints.
 const SLACK_TOLERANCE: f64 = 1e-7;
+
+/// Nonlinear plants: a step whose model gap exceeds this is rejected and the trust region shrinks;
+/// below a tenth of it the trust region grows back (up to [`TRUST_START`]).
+const DEFECT_REJECT: f64 = 2e-2;
 
 /// One backup problem: the plant, the state `x` at time `t`, the stage length `Δ`, the Always set
 /// and the input bounds.
@@ -323,16 +332,27 @@ impl MpcBackup {
             feasible: false,
             converged: false,
         };
-        self.trust = if self.has_unknown_curvature(p.always) {
+        let nonlinear = !p.plant.is_linear();
+        self.trust = if self.has_unknown_curvature(p.always) || nonlinear {
             TRUST_START
         } else {
             f64::INFINITY
         };
+        let range = p
+            .bounds
+            .lower
+            .iter()
+            .zip(&p.bounds.upper)
+            .fold(0.0_f64, |acc, (l, u)| acc.max(u - l));
+        let mut objective = if nonlinear {
+            self.plan_objective()
+        } else {
+            0.0
+        };
         for _ in 0..self.settings.scp_iterations {
-            let Some(slack) = self.convex_step(p) else {
+            let Some((slack, defect)) = self.convex_step(p) else {
                 break;
             };
-            self.trust *= 0.5;
             outcome.solves += 1;
             let moved = self
                 .candidate
@@ -340,14 +360,79 @@ impl MpcBackup {
                 .iter()
                 .zip(&self.iterate.inputs)
                 .fold(0.0_f64, |acc, (a, b)| acc.max((a - b).abs()));
+            if nonlinear {
+                // Trust region by model fidelity: a step whose linearized dynamics drift from the
+                // true rollout is rejected and retried in a smaller region; a faithful one is taken
+                // and the region grows back.
+                if defect > DEFECT_REJECT && moved >= self.settings.scp_tolerance {
+                    self.trust = 0.5 * moved / range.max(f64::MIN_POSITIVE);
+                    continue;
+                }
+                if defect < 0.1 * DEFECT_REJECT {
+                    self.trust = (2.0 * self.trust).min(TRUST_START);
+                }
+            } else if self.trust.is_finite() {
+                self.trust *= 0.5;
+            }
             std::mem::swap(&mut self.iterate, &mut self.candidate);
-            outcome.feasible = slack <= SLACK_TOLERANCE;
-            if moved < self.settings.scp_tolerance {
+            // For a nonlinear plant the subproblem's constraints held on its linearized states; the
+            // plan is the true rollout, which must keep the Always set itself.
+            outcome.feasible =
+                slack <= SLACK_TOLERANCE && (!nonlinear || self.rollout_keeps_always(p));
+            // Nonlinear plants also stop when the plan's true objective (17a) settles: iterations
+            // of a linearization converge only linearly, and the last input changes then no
+            // longer change the plan's worth.
+            let settled = nonlinear && {
+                let before = objective;
+                objective = self.plan_objective();
+                (objective - before).abs() <= self.settings.scp_tolerance * (1.0 + objective.abs())
+            };
+            if moved < self.settings.scp_tolerance || settled {
                 outcome.converged = outcome.feasible;
                 break;
             }
         }
         outcome
+    }
+
+    /// The objective (17a) of the rolled-out plan `self.iterate`, `β_K s_K + Σ β_k s_k` with `s_k`
+    /// the target's smooth value at node `k`.
+    fn plan_objective(&mut self) -> f64 {
+        let k_stages = self.settings.stages;
+        let kappa = self.settings.kappa;
+        let plan = &self.iterate;
+        (1..=k_stages)
+            .map(|k| {
+                let beta = if k == k_stages {
+                    self.settings.beta_terminal
+                } else {
+                    self.settings.beta_stage
+                };
+                beta * self.target.smooth_value(
+                    plan.state(k),
+                    kappa,
+                    &mut self.grad,
+                    &mut self.scratch,
+                )
+            })
+            .sum()
+    }
+
+    /// Whether every node of the candidate's rollout (now `self.iterate`) with active Always parts
+    /// has `h_G ≥ 0` (the smooth value, which is below the exact one).
+    fn rollout_keeps_always<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) -> bool {
+        let k_stages = self.settings.stages;
+        (1..=k_stages).all(|k| {
+            let (lo, hi) = (p.t + (k - 1) as f64 * p.dt, p.t + k as f64 * p.dt);
+            let xk = self.iterate.state(k);
+            match p
+                .always
+                .value_grad_with(xk, lo, hi, &mut self.grad, &mut self.scratch)
+            {
+                Some(h) => h >= -TERMINAL_TOLERANCE,
+                None => true,
+            }
+        })
     }
 
     /// Whether the target or an Always part holds an expression predicate, whose linearization has
@@ -373,9 +458,26 @@ impl MpcBackup {
             ..
         } = *p;
         let m = bounds.lower.len();
-        for (k, u) in self.iterate.inputs.iter_mut().enumerate() {
-            let j = k % m;
-            *u = 0.0_f64.clamp(bounds.lower[j], bounds.upper[j]);
+        if plant.is_linear() {
+            for (k, u) in self.iterate.inputs.iter_mut().enumerate() {
+                let j = k % m;
+                *u = 0.0_f64.clamp(bounds.lower[j], bounds.upper[j]);
+            }
+        } else {
+            // Zero input can be far from any sensible motion (a quadrotor in free fall): start from
+            // the braking policy's inputs along its own rollout instead.
+            let plan = &mut self.iterate;
+            rollout_closed_loop(
+                plant,
+                x,
+                plan.stages(),
+                dt,
+                |xk, u, jac| plant.braking_policy(xk, &bounds.lower, &bounds.upper, u, jac),
+                &mut plan.states,
+                &mut plan.inputs,
+                &mut plan.sensitivities,
+                &mut self.work,
+            );
         }
         self.iterate.start_time = t;
         self.iterate.rollout(plant, x, dt, &mut self.work);
@@ -389,8 +491,9 @@ impl MpcBackup {
     }
 
     /// One convex subproblem around `self.iterate`; on success the new iterate is in
-    /// `self.candidate` and the largest slack is returned.
-    fn convex_step<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) -> Option<f64> {
+    /// `self.candidate` and the largest slack is returned with the model gap: the largest difference
+    /// between the subproblem's states and the candidate's rollout (zero for linear plants).
+    fn convex_step<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) -> Option<(f64, f64)> {
         let Problem {
             plant,
             x,
@@ -413,6 +516,11 @@ impl MpcBackup {
         self.candidate.start_time = t;
         self.candidate.rollout(plant, x, dt, &mut self.work);
         let slack = self.slacks.iter().map(|&i| sol.z[i]).fold(0.0, f64::max);
+        let n = plant.state_dim();
+        let defect = sol.z[km..km + self.candidate.stages() * n]
+            .iter()
+            .zip(&self.candidate.states[n..])
+            .fold(0.0_f64, |acc, (a, b)| acc.max((a - b).abs()));
         // The rolled-out plan must truly reach the target (a linearized reach constraint can hold
         // while the true one does not); a recovery plan is exempt.
         let kappa = self.settings.kappa;
@@ -423,7 +531,7 @@ impl MpcBackup {
             &mut self.scratch,
         );
         let reaches = self.soft_terminal || h >= -TERMINAL_TOLERANCE;
-        Some(if reaches { slack } else { f64::INFINITY })
+        Some((if reaches { slack } else { f64::INFINITY }, defect))
     }
 
     /// Builds the convex subproblem around `self.iterate`.
@@ -465,6 +573,15 @@ impl MpcBackup {
         }
         for i in 0..off_x {
             prog.add_quadratic_cost(i, REGULARIZATION);
+        }
+        if !plant.is_linear() {
+            // Proximal term ½ w (π − π̄)² around the linearization point: the steps of a nonlinear
+            // plan shrink as the iterates settle (it vanishes at a fixed point, so it does not move
+            // the solution), where a pure trust region lets the inputs jump between its corners.
+            for i in 0..off_x {
+                prog.add_quadratic_cost(i, PROXIMAL_WEIGHT);
+                prog.add_linear_cost(i, -PROXIMAL_WEIGHT * lin.inputs[i]);
+            }
         }
         // Dynamics (17b), linearized around the iterate (exact for linear plants).
         for k in 0..k_stages {
