@@ -15,6 +15,7 @@ use crate::backup::{BackupPlan, BrakeBackup, MpcBackup, MpcStatus, Schedule};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::fallback::FallbackCounts;
+use crate::qp::{ActiveSetQp, DenseQpStatus};
 use crate::settings::{AlwaysRows, InputBounds, Settings, SettingsError};
 use crate::spec::{Task, Temporal};
 use clarabel::algebra::CscMatrix;
@@ -61,6 +62,28 @@ impl QpStatus {
     }
 }
 
+/// Which solver the filter QP uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum QpSolver {
+    /// The dense dual active-set solver [`crate::qp::ActiveSetQp`] (the default): exact to
+    /// rounding, allocation-free after the first solves.
+    #[default]
+    ActiveSet,
+    /// Clarabel's interior point, built per solve (the reference the active-set solver is
+    /// validated against).
+    Clarabel,
+}
+
+impl QpSolver {
+    /// A short name for files and benchmarks.
+    pub fn name(&self) -> &'static str {
+        match self {
+            QpSolver::ActiveSet => "active_set",
+            QpSolver::Clarabel => "clarabel",
+        }
+    }
+}
+
 /// The filter QP: `min (u − u_ref)ᵀ Q (u − u_ref)` s.t. `aᵣ · u ≥ bᵣ` and `u ∈ U`.
 #[derive(Debug, Clone)]
 pub struct FilterQp {
@@ -69,19 +92,36 @@ pub struct FilterQp {
     a: Vec<f64>,
     b: Vec<f64>,
     kinds: Vec<RowKind>,
+    solver: QpSolver,
+    dense: ActiveSetQp,
 }
 
 impl FilterQp {
-    /// A QP for `m` inputs with weight `Q`.
+    /// A QP for `m` inputs with weight `Q` (symmetric positive definite, as
+    /// [`Settings::validate`] checks).
     pub fn new(q: DMatrix<f64>) -> Self {
         let m = q.nrows();
+        let row_major: Vec<f64> = q.transpose().iter().copied().collect();
+        let dense = ActiveSetQp::new(m, &row_major).expect("Q is positive definite");
         FilterQp {
             q,
             m,
             a: Vec::new(),
             b: Vec::new(),
             kinds: Vec::new(),
+            solver: QpSolver::default(),
+            dense,
         }
+    }
+
+    /// Chooses the solver.
+    pub fn set_solver(&mut self, solver: QpSolver) {
+        self.solver = solver;
+    }
+
+    /// The solver in use.
+    pub fn solver(&self) -> QpSolver {
+        self.solver
     }
 
     /// Removes all rows.
@@ -113,16 +153,52 @@ impl FilterQp {
         )
     }
 
-    /// Solves the QP with Clarabel, writing the minimizer into `u` when solved.
-    pub fn solve(&self, u_ref: &[f64], bounds: &InputBounds, u: &mut [f64]) -> QpStatus {
+    /// Solves the QP with the chosen solver, writing the minimizer into `u` when solved (`u` is
+    /// left untouched otherwise).
+    pub fn solve(&mut self, u_ref: &[f64], bounds: &InputBounds, u: &mut [f64]) -> QpStatus {
+        match self.solver {
+            QpSolver::ActiveSet => self.solve_active_set(u_ref, bounds, u),
+            QpSolver::Clarabel => self.solve_clarabel(u_ref, bounds, u, clarabel_settings()),
+        }
+    }
+
+    /// Solves with the dense active-set solver; the bounds enter as `2m` rows.
+    fn solve_active_set(&mut self, u_ref: &[f64], bounds: &InputBounds, u: &mut [f64]) -> QpStatus {
+        let m = self.m;
+        let dense = &mut self.dense;
+        dense.clear();
+        let mut feasible = true;
+        for (a, &b) in self.a.chunks_exact(m).zip(&self.b) {
+            feasible &= dense.add_row(a, b);
+        }
+        dense.add_bounds(&bounds.lower, &bounds.upper);
+        if !feasible {
+            return QpStatus::Infeasible;
+        }
+        match dense.solve(u_ref, u) {
+            DenseQpStatus::Solved => QpStatus::Solved,
+            DenseQpStatus::Infeasible => QpStatus::Infeasible,
+            DenseQpStatus::IterationLimit => QpStatus::SolverFailure,
+        }
+    }
+
+    /// Solves with Clarabel under `settings` (a fresh solver per call), writing the minimizer into
+    /// `u` when solved.
+    pub fn solve_clarabel(
+        &self,
+        u_ref: &[f64],
+        bounds: &InputBounds,
+        u: &mut [f64],
+        settings: DefaultSettings<f64>,
+    ) -> QpStatus {
         let m = self.m;
         let rows = self.rows();
-        // P = 2Q (upper triangle), q = −2Q u_ref.
+        // In w = u − u_ref the objective is wᵀQw with no linear term, so Clarabel's objective and
+        // gap are on the scale of the true objective (with u the constant u_refᵀQu_ref drops out
+        // and the relative gap is taken on a much larger number).
+        // P = 2Q (upper triangle), q = 0.
         let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
-        let lin: Vec<f64> = (&self.q * nalgebra::DVector::from_column_slice(u_ref) * -2.0)
-            .iter()
-            .copied()
-            .collect();
+        let lin = vec![0.0; m];
         for j in 0..m {
             for i in 0..=j {
                 if self.q[(i, j)] != 0.0 {
@@ -133,33 +209,33 @@ impl FilterQp {
             }
         }
         let p = CscMatrix::new_from_triplets(m, m, pi, pj, pv);
-        // Rows: −a·u ≤ −b, then u ≤ upper, −u ≤ −lower.
+        // Rows: −a·w ≤ −(b − a·u_ref), then w ≤ upper − u_ref, −w ≤ −(lower − u_ref).
         let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
         let mut rhs = Vec::with_capacity(rows + 2 * m);
         for r in 0..rows {
-            for j in 0..m {
-                let v = self.a[r * m + j];
+            // Each row scaled to unit norm (a zero row kept as it is).
+            let row = &self.a[r * m..(r + 1) * m];
+            let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let scale = if norm > 0.0 { 1.0 / norm } else { 1.0 };
+            for (j, &v) in row.iter().enumerate() {
                 if v != 0.0 {
                     ai.push(r);
                     aj.push(j);
-                    av.push(-v);
+                    av.push(-v * scale);
                 }
             }
-            rhs.push(-self.b[r]);
+            let shift: f64 = row.iter().zip(u_ref).map(|(a, r)| a * r).sum();
+            rhs.push(-(self.b[r] - shift) * scale);
         }
         for j in 0..m {
             ai.extend([rows + j, rows + m + j]);
             aj.extend([j, j]);
             av.extend([1.0, -1.0]);
         }
-        rhs.extend_from_slice(&bounds.upper);
-        rhs.extend(bounds.lower.iter().map(|l| -l));
+        rhs.extend(bounds.upper.iter().zip(u_ref).map(|(h, r)| h - r));
+        rhs.extend(bounds.lower.iter().zip(u_ref).map(|(l, r)| r - l));
         let a = CscMatrix::new_from_triplets(rows + 2 * m, m, ai, aj, av);
         let cones = [SupportedConeT::NonnegativeConeT(rows + 2 * m)];
-        let settings = DefaultSettings {
-            verbose: false,
-            ..DefaultSettings::default()
-        };
         let Ok(mut solver) = DefaultSolver::new(&p, &lin, &a, &rhs, &cones, settings) else {
             return QpStatus::SolverFailure;
         };
@@ -169,7 +245,9 @@ impl FilterQp {
             SolverStatus::Solved | SolverStatus::AlmostSolved
                 if sol.x.iter().all(|v| v.is_finite()) =>
             {
-                u.copy_from_slice(&sol.x);
+                for ((u, w), r) in u.iter_mut().zip(&sol.x).zip(u_ref) {
+                    *u = w + r;
+                }
                 QpStatus::Solved
             }
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
@@ -177,6 +255,14 @@ impl FilterQp {
             }
             _ => QpStatus::SolverFailure,
         }
+    }
+}
+
+/// Clarabel's settings for the filter QP: quiet, default tolerances.
+pub fn clarabel_settings() -> DefaultSettings<f64> {
+    DefaultSettings {
+        verbose: false,
+        ..DefaultSettings::default()
     }
 }
 

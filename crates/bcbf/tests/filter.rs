@@ -126,7 +126,7 @@ fn check_random_qp(
     rows: &[Row],
 ) -> Result<QpStatus, TestCaseError> {
     let bounds = InputBounds::symmetric(2, 5.0);
-    let qp = qp_from(q, rows);
+    let mut qp = qp_from(q, rows);
     prop_assert_eq!(qp.rows(), rows.len());
     let mut u = [f64::NAN; 2];
     let status = qp.solve(r.as_slice(), &bounds, &mut u);
@@ -235,7 +235,7 @@ fn contradictions_are_infeasible_never_panic() {
         vec![(Vector2::new(0.0, 0.0), 1.0)],
     ];
     for rows in cases {
-        let qp = qp_from(&Matrix2::identity(), &rows);
+        let mut qp = qp_from(&Matrix2::identity(), &rows);
         let mut u = [7.0, 7.0];
         let status = qp.solve(&[0.0, 0.0], &bounds, &mut u);
         assert_eq!(status, QpStatus::Infeasible, "rows {rows:?}");
@@ -243,7 +243,7 @@ fn contradictions_are_infeasible_never_panic() {
         assert_eq!(status.name(), "infeasible");
     }
     // A trivially satisfied zero row changes nothing.
-    let qp = qp_from(&Matrix2::identity(), &[(Vector2::zeros(), -1.0)]);
+    let mut qp = qp_from(&Matrix2::identity(), &[(Vector2::zeros(), -1.0)]);
     let mut u = [0.0; 2];
     assert_eq!(qp.solve(&[1.0, -2.0], &bounds, &mut u), QpStatus::Solved);
     assert!((u[0] - 1.0).abs() < 1e-7 && (u[1] + 2.0).abs() < 1e-7);
