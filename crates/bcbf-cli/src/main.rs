@@ -52,6 +52,11 @@ enum Command {
         #[arg(long, value_name = "K", default_value_t = 5,
               value_parser = clap::value_parser!(u64).range(1..))]
         backup_every: u64,
+        /// Rerun the closed loop N times in all (fresh filter each time) and report the
+        /// distribution of the per-step timings over the runs; the outputs are those of the first run.
+        #[arg(long, value_name = "N", default_value_t = 1,
+              value_parser = clap::value_parser!(u64).range(1..=10_000))]
+        repeat: u64,
     },
     /// Validate a scenario without simulating: print the parsed task, its Always and Eventually
     /// parts, and each Eventually part's backup schedule.
@@ -93,11 +98,13 @@ fn main() -> ExitCode {
             quiet,
             no_plots,
             backup_every,
+            repeat,
         } => match run(
             scenario,
             &out,
             &set,
             quiet,
+            usize::try_from(repeat).unwrap_or(1),
             (!no_plots).then_some(Plots {
                 backup_every: usize::try_from(backup_every).unwrap_or(usize::MAX),
             }),
@@ -231,6 +238,7 @@ fn run(
     out: &std::path::Path,
     set: &[String],
     quiet: bool,
+    repeat: usize,
     plots: Option<Plots>,
 ) -> Result<bool> {
     let scenario = load_scenario(&path, set)?;
@@ -252,6 +260,29 @@ fn run(
     .with_context(|| format!("simulating scenario {}", scenario.name))?;
     let verdict = monitor::evaluate(&scenario.task, &run.sample_times, &run.samples)
         .context("monitoring the closed-loop trajectory")?;
+    let mut timings = vec![summary::RunTimings::of(&run)];
+    for _ in 1..repeat {
+        let mut filter = SafetyFilter::new(
+            plant,
+            scenario.task.clone(),
+            scenario.settings.clone(),
+            scenario.bounds.clone(),
+        )?;
+        let again = simulate(
+            plant,
+            &mut filter,
+            &scenario.reference,
+            &scenario.initial_state,
+            scenario.duration,
+        )?;
+        anyhow::ensure!(
+            again.final_state == run.final_state,
+            "a repeated run ended elsewhere ({:?} against {:?}): the closed loop is not deterministic",
+            again.final_state,
+            run.final_state
+        );
+        timings.push(summary::RunTimings::of(&again));
+    }
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
     output::write_trajectory(&out.join("trajectory.csv"), &run)?;
@@ -261,7 +292,10 @@ fn run(
         .collect();
     output::write_steps(&out.join("steps.csv"), &run, &parts)?;
     output::write_samples(&out.join("samples.csv"), &run)?;
-    let json = summary::json(&scenario, &run, &verdict);
+    let mut json = summary::json(&scenario, &run, &verdict);
+    if repeat > 1 {
+        json["timing_us"]["repeat"] = summary::repeat_json(&timings);
+    }
     let text = serde_json::to_string_pretty(&json).context("serializing the summary")?;
     std::fs::write(out.join("summary.json"), text + "\n")
         .with_context(|| format!("cannot write {}", out.join("summary.json").display()))?;
@@ -269,6 +303,9 @@ fn run(
         println!("{}", summary::verdict_line(&verdict));
     } else {
         print!("{}", summary::human(&scenario, &run, &verdict, out));
+        if repeat > 1 {
+            print!("{}", summary::repeat_lines(&timings));
+        }
     }
     if let Some(plots) = plots {
         let data = bcbf_plot::RunData {

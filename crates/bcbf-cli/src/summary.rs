@@ -20,6 +20,72 @@ pub fn stats_us(samples: impl Iterator<Item = Duration>) -> Value {
     json!({ "median": pick(0.5), "p95": pick(0.95), "max": v[v.len() - 1] })
 }
 
+/// The per-step phase timings of one closed-loop run.
+pub struct RunTimings {
+    step: Vec<Duration>,
+    backup: Vec<Duration>,
+    filter: Vec<Duration>,
+}
+
+impl RunTimings {
+    /// The timings of `run`'s steps.
+    pub fn of(run: &Run) -> Self {
+        RunTimings {
+            step: run.steps.iter().map(|s| s.step_time).collect(),
+            backup: run.steps.iter().map(|s| s.backup_time).collect(),
+            filter: run.steps.iter().map(|s| s.filter_time).collect(),
+        }
+    }
+
+    fn phase(&self, phase: &str) -> &[Duration] {
+        match phase {
+            "step" => &self.step,
+            "backup" => &self.backup,
+            _ => &self.filter,
+        }
+    }
+}
+
+/// `timing_us.repeat` for `--repeat N`: per phase, the statistics of all steps of all runs pooled,
+/// and the spread (min, median, max) of the runs' medians.
+pub fn repeat_json(runs: &[RunTimings]) -> Value {
+    let mut out = json!({ "runs": runs.len() });
+    for phase in ["step", "backup", "filter"] {
+        let pooled = stats_us(runs.iter().flat_map(|r| r.phase(phase).iter().copied()));
+        let mut medians: Vec<f64> = runs
+            .iter()
+            .filter_map(|r| stats_us(r.phase(phase).iter().copied())["median"].as_f64())
+            .collect();
+        medians.sort_by(f64::total_cmp);
+        let spread = match medians.as_slice() {
+            [] => json!({ "min": null, "median": null, "max": null }),
+            v => json!({ "min": v[0], "median": v[(v.len() - 1) / 2], "max": v[v.len() - 1] }),
+        };
+        out[phase] = json!({ "pooled": pooled, "run_medians": spread });
+    }
+    out
+}
+
+/// The printed lines for `--repeat N`.
+pub fn repeat_lines(runs: &[RunTimings]) -> String {
+    let v = repeat_json(runs);
+    let mut s = format!("over {} runs (µs per step):\n", runs.len());
+    for phase in ["step", "backup", "filter"] {
+        let (p, m) = (&v[phase]["pooled"], &v[phase]["run_medians"]);
+        let f = |x: &Value, k: &str| x[k].as_f64().unwrap_or(f64::NAN);
+        let _ = writeln!(
+            s,
+            "  {phase:<6} median {:.1}, p95 {:.1}, max {:.1}; run medians {:.1} … {:.1}",
+            f(p, "median"),
+            f(p, "p95"),
+            f(p, "max"),
+            f(m, "min"),
+            f(m, "max"),
+        );
+    }
+    s
+}
+
 /// A JSON number, or `null` for a non-finite value.
 fn num(v: f64) -> Value {
     if v.is_finite() {

@@ -1,0 +1,118 @@
+//! The per-step path allocates nothing after set-up: a counting global allocator (counting only on
+//! the thread that asks) around `SafetyFilter::step` and `FilterQp::solve` after warm-up.
+//!
+//! Proven here: the filter QP (rows, active-set solve) and the braking-backup path allocate nothing.
+//! Not yet: a step that runs an MPC backup still allocates (Clarabel is set up per convex
+//! subproblem, and the step report lists the backups' statuses); the count is printed by
+//! `mpc_step_allocations_are_reported` and given in BENCHMARKS.md.
+
+use bcbf::dynamics::{DoubleIntegrator, Plant};
+use bcbf::filter::SafetyFilter;
+use bcbf::settings::{InputBounds, Settings};
+use bcbf::sim::{Reference, Sinusoid};
+use bcbf::spec::{Predicate, Task};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    let r = f();
+    COUNTING.with(|c| c.set(false));
+    (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
+}
+
+/// Runs the closed loop of `task` (paper reference, paper bounds) for `steps` control steps and
+/// returns the allocations of the steps after the first `warm_up`.
+fn closed_loop_allocations(task: Task, warm_up: usize, steps: usize) -> (usize, usize) {
+    let plant = DoubleIntegrator::planar();
+    let settings = Settings::defaults(2);
+    let dt = settings.dt;
+    let mut filter =
+        SafetyFilter::new(&plant, task, settings, InputBounds::symmetric(2, 5.0)).unwrap();
+    let reference = Sinusoid::paper();
+    let (mut x, mut next) = (vec![0.0; 4], vec![0.0; 4]);
+    let (mut u, mut u_ref) = (vec![0.0; 2], vec![0.0; 2]);
+    let (mut total, mut mpc_steps) = (0, 0);
+    for step in 0..steps {
+        let t = step as f64 * dt;
+        reference.eval(t, &x, &mut u_ref);
+        let (report, n) = count(|| filter.step(&plant, t, &x, &u_ref, &mut u));
+        if step >= warm_up {
+            total += n;
+            mpc_steps += usize::from(!report.backups.is_empty());
+        }
+        plant.step(&x, &u, dt, &mut next);
+        std::mem::swap(&mut x, &mut next);
+    }
+    (total, mpc_steps)
+}
+
+fn obstacle() -> Predicate {
+    Predicate::ball_outside(&["px", "py"], &[5.0, 2.0], 1.5)
+}
+
+/// With the obstacle only, every step runs the braking backup and the filter QP: after ten
+/// warm-up steps, 190 steps allocate nothing.
+#[test]
+fn braking_and_filter_path_allocates_nothing() {
+    let plant = DoubleIntegrator::planar();
+    let task = Task::builder(plant.state_names())
+        .always(0.0, 6.0, obstacle())
+        .build()
+        .unwrap();
+    let (allocations, mpc_steps) = closed_loop_allocations(task, 10, 200);
+    assert_eq!(mpc_steps, 0);
+    assert_eq!(allocations, 0, "the braking + filter path allocated");
+}
+
+/// The paper scenario's steps with an MPC backup still allocate: reported, not asserted.
+#[test]
+fn mpc_step_allocations_are_reported() {
+    let plant = DoubleIntegrator::planar();
+    let p = ["px", "py"];
+    let task = Task::builder(plant.state_names())
+        .always(0.0, 6.0, obstacle())
+        .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
+        .build()
+        .unwrap();
+    let (allocations, mpc_steps) = closed_loop_allocations(task, 20, 120);
+    assert_eq!(mpc_steps, 100);
+    println!(
+        "MPC steps allocate: {allocations} allocations over {mpc_steps} steps ({} per step)",
+        allocations / mpc_steps
+    );
+}
