@@ -1,0 +1,118 @@
+//! Reusing Clarabel's solver across convex subproblems of the same structure (data update instead
+//! of a new set-up) gives the solution of a freshly built solver: on 200 random programs with
+//! equalities, inequalities and a second-order cone, the two agree within 1e-6 at tight
+//! tolerances (measured worst 4.1e-9), with the same status. At the MPC's default tolerances they differ by Clarabel's
+//! accuracy (measured worst 1.9e-5; asserted below 1e-4), the equilibration being that of the
+//! first set-up.
+
+use bcbf::backup::conic::{quiet_settings, Affine, ConicProgram};
+use clarabel::solver::DefaultSettings;
+
+struct Rng(u64);
+
+impl Rng {
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        lo + (hi - lo) * (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// A program over 8 variables with a fixed structure and random data: two equalities, box rows,
+/// a ball constraint `‖z₀..₂ − c‖² ≤ w` as a rotated cone, a linear cost and a diagonal quadratic.
+fn program(prog: &mut ConicProgram, rng: &mut Rng) {
+    let n = 8;
+    prog.reset(n, 1);
+    let term = |i: usize, c: f64| Affine {
+        terms: vec![(i, c)],
+        constant: 0.0,
+    };
+    for i in 0..n {
+        prog.add_quadratic_cost(i, rng.uniform(0.1, 2.0));
+        prog.add_linear_cost(i, rng.uniform(-3.0, 3.0));
+        let mut lo = term(i, 1.0);
+        lo.constant = rng.uniform(2.0, 4.0);
+        prog.non_negative(lo);
+        let mut hi = term(i, -1.0);
+        hi.constant = rng.uniform(2.0, 4.0);
+        prog.non_negative(hi);
+    }
+    for r in 0..2 {
+        let mut e = Affine::constant(rng.uniform(-1.0, 1.0));
+        for i in 0..n {
+            e.terms.push((
+                i,
+                rng.uniform(0.5, 1.5) * if (i + r) % 2 == 0 { 1.0 } else { -1.0 },
+            ));
+        }
+        prog.equal_zero(e);
+    }
+    let s = prog.add_variable(rng.uniform(-1.0, 1.0));
+    let mut slack = term(s, 1.0);
+    slack.constant = 0.0;
+    prog.non_negative(slack);
+    let mut e = Affine::constant(rng.uniform(0.5, 2.0));
+    for i in 0..3 {
+        e.terms.push((i, rng.uniform(-1.0, 1.0)));
+    }
+    e.terms.push((s, 1.0));
+    prog.non_negative(e);
+}
+
+/// Clarabel at tight tolerances.
+fn tight() -> DefaultSettings<f64> {
+    DefaultSettings {
+        tol_gap_abs: 1e-11,
+        tol_gap_rel: 1e-11,
+        tol_feas: 1e-11,
+        ..quiet_settings()
+    }
+}
+
+#[test]
+fn reused_solver_matches_a_fresh_one_at_tight_tolerances() {
+    compare(tight(), 1e-6);
+}
+
+#[test]
+fn reused_solver_matches_a_fresh_one_to_solver_accuracy() {
+    compare(quiet_settings(), 1e-4);
+}
+
+fn compare(settings: DefaultSettings<f64>, tolerance: f64) {
+    let mut rng = Rng(7);
+    let mut reused = ConicProgram::default();
+    let mut worst = 0.0_f64;
+    for case in 0..200 {
+        program(&mut reused, &mut rng);
+        let seed = rng.0;
+        reused.solve(settings.clone());
+        let mut fresh = ConicProgram::default();
+        program(&mut fresh, &mut Rng(seed));
+        // Same data, regenerated: `fresh` must equal what `reused` was given next.
+        let mut again = Rng(seed);
+        program(&mut reused, &mut again);
+        let b = reused.solve(settings.clone());
+        let c = fresh.solve(settings.clone());
+        assert_eq!(b.status, c.status, "case {case}");
+        if c.is_solved() {
+            let gap =
+                b.z.iter()
+                    .zip(&c.z)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f64::max);
+            worst = worst.max(gap);
+            assert!(
+                gap <= tolerance,
+                "case {case}: reused and fresh differ by {gap:e}"
+            );
+        }
+    }
+    let (built, reused_count) = reused.solver_counts();
+    println!("worst difference {worst:e}; {built} set-ups, {reused_count} reuses");
+    assert_eq!(built, 1, "the structure never changes, so one set-up");
+    assert_eq!(reused_count, 399);
+}
