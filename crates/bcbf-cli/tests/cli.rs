@@ -315,8 +315,8 @@ fn bad_inputs_exit_2_with_a_message_naming_the_field() {
         ),
         (
             "kind = \"double_integrator_2d\"",
-            "kind = \"unicycle\"",
-            &["model.kind", "unknown model `unicycle`"],
+            "kind = \"hovercraft\"",
+            &["model.kind", "unknown model `hovercraft`; known: single_integrator_2d"],
         ),
         (
             "always_rows = \"all\"",
@@ -337,6 +337,11 @@ fn bad_inputs_exit_2_with_a_message_naming_the_field() {
             "name = \"paper\"",
             "name = \"paper",
             &["edited.toml", "line"],
+        ),
+        (
+            "kind = \"double_integrator_2d\"",
+            "kind = \"double_integrator_2d\"\nmass = 2.0",
+            &["model.mass: is not a parameter of model `double_integrator_2d`; its parameters are brake_gain, goal_kd, goal_kp"],
         ),
         (
             "kind = \"sinusoid\"",

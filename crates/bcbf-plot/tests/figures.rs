@@ -45,6 +45,7 @@ fn straight_run(
         samples: (0..=steps).flat_map(state).collect(),
         backups: Vec::new(),
         fallbacks: FallbackCounts::default(),
+        window_start_violations: Vec::new(),
     };
     for k in 0..steps {
         let t = k as f64 * dt;

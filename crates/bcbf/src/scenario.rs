@@ -335,16 +335,17 @@ fn default_reference_kind() -> String {
     "sinusoid".into()
 }
 
+/// Without a `[reference]` table the reference is zero for every input (whatever the model), so
+/// the filter keeps the input as small as the task allows.
 impl Default for ReferenceFile {
     fn default() -> Self {
-        let s = Sinusoid::paper();
         ReferenceFile {
-            kind: default_reference_kind(),
+            kind: "constant".into(),
             u: None,
-            offset: Some(s.offset),
-            amplitude: Some(s.amplitude),
-            frequency: Some(s.frequency),
-            phase: Some(s.phase),
+            offset: None,
+            amplitude: None,
+            frequency: None,
+            phase: None,
             value: None,
         }
     }
