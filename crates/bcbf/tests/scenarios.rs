@@ -132,3 +132,8 @@ fn model_kinds_and_their_parameters() {
     let s = Scenario::from_toml(&base("planar_quadrotor", ""), "m.toml", &["model.mass=0.7"]);
     assert!(s.is_ok(), "{s:?}");
 }
+
+#[test]
+fn planar_quadrotor() {
+    run_scenario("planar_quadrotor.toml");
+}

@@ -64,7 +64,7 @@ const SLACK_TOLERANCE: f64 = 1e-7;
 
 /// Nonlinear plants: a step whose model gap exceeds this is rejected and the trust region shrinks;
 /// below a tenth of it the trust region grows back (up to [`TRUST_START`]).
-const DEFECT_REJECT: f64 = 2e-2;
+const DEFECT_REJECT: f64 = 0.5;
 
 /// One backup problem: the plant, the state `x` at time `t`, the stage length `Δ`, the Always set
 /// and the input bounds.
@@ -377,8 +377,15 @@ impl MpcBackup {
             std::mem::swap(&mut self.iterate, &mut self.candidate);
             // For a nonlinear plant the subproblem's constraints held on its linearized states; the
             // plan is the true rollout, which must keep the Always set itself.
-            outcome.feasible =
-                slack <= SLACK_TOLERANCE && (!nonlinear || self.rollout_keeps_always(p));
+            let feasible = slack <= SLACK_TOLERANCE && (!nonlinear || self.rollout_keeps_always(p));
+            if nonlinear && outcome.feasible && !feasible {
+                // Never trade a feasible plan for an infeasible one: undo the step and retry in a
+                // smaller region around the feasible plan.
+                std::mem::swap(&mut self.iterate, &mut self.candidate);
+                self.trust = 0.5 * moved / range.max(f64::MIN_POSITIVE);
+                continue;
+            }
+            outcome.feasible = feasible;
             // Nonlinear plants also stop when the plan's true objective (17a) settles: iterations
             // of a linearization converge only linearly, and the last input changes then no
             // longer change the plan's worth.
