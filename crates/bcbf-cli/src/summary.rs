@@ -284,8 +284,9 @@ pub fn verdict_human(task: &Task, verdict: &Verdict) -> String {
     )
 }
 
-/// The output of `bcbf check`: the scenario's model, the task as text, its parts, and the backup
-/// schedule of each Eventually part (`t₀`, the contraction start `b − T`, the deadline `b`).
+/// The output of `bcbf check`: the scenario's model, the task as text, its parts, and each Eventually
+/// part's backup (MPC or feedback, `controller.feedback_parts`) and its schedule (`t₀`, the
+/// contraction start `b − T`, the deadline `b`).
 pub fn schedule(scenario: &Scenario) -> String {
     let mut s = String::new();
     let settings = &scenario.settings;
@@ -325,9 +326,20 @@ pub fn schedule(scenario: &Scenario) -> String {
                     part.a,
                     part.b
                 );
+                let kind = if settings.feedback_parts.contains(&(i + 1)) {
+                    let goal = bcbf::backup::target_centre(scenario.plant.as_ref(), &part.formula)
+                        .map(|g| {
+                            let g: Vec<String> = g.iter().map(|v| v.to_string()).collect();
+                            format!("[{}]", g.join(", "))
+                        })
+                        .unwrap_or_default();
+                    format!("feedback backup (go-to-goal towards {goal})")
+                } else {
+                    "MPC backup".to_string()
+                };
                 let _ = writeln!(
                     s,
-                    "         backup from t0 = {} s (lead {} s), horizon contracts from b - T = {} s, deadline b = {} s",
+                    "         {kind} from t0 = {} s (lead {} s), horizon contracts from b - T = {} s, deadline b = {} s",
                     sched.t0,
                     lead,
                     sched.contraction_start().max(sched.t0),

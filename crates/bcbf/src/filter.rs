@@ -11,7 +11,10 @@
 //! `h_G` has no explicit time dependence between window switches, so `∂h_G/∂t = 0`. The QP is solved
 //! with Clarabel; its fallback on infeasibility is in [`crate::fallback`].
 
-use crate::backup::{BackupPlan, BrakeBackup, MpcBackup, MpcStatus, Schedule};
+use crate::backup::{
+    target_centre, validate_feedback_parts, BackupPlan, BrakeBackup, EventuallyBackup,
+    FeedbackBackup, MpcBackup, MpcStatus, Schedule,
+};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::fallback::FallbackCounts;
@@ -269,7 +272,7 @@ pub fn clarabel_settings() -> DefaultSettings<f64> {
 /// What one control step did.
 #[derive(Debug, Clone)]
 pub struct StepReport {
-    /// MPC status of every Eventually backup that ran, by task part index.
+    /// Status of every Eventually backup that ran (MPC or feedback), by task part index.
     pub backups: Vec<(usize, MpcStatus)>,
     /// Whether the braking safety backup was used.
     pub brake: bool,
@@ -331,7 +334,7 @@ pub struct SafetyFilter {
     bounds: InputBounds,
     task: Task,
     always: AlwaysSet,
-    mpcs: Vec<MpcBackup>,
+    mpcs: Vec<EventuallyBackup>,
     brake: BrakeBackup,
     satisfied: Vec<bool>,
     rows: RowBuilder,
@@ -408,6 +411,7 @@ impl SafetyFilter {
                 states: plant.state_names().join(", "),
             });
         }
+        validate_feedback_parts(plant, &task, &settings, &bounds)?;
         let mut mpcs = Vec::new();
         for i in task.eventually_indices() {
             let part = &task.parts()[i];
@@ -429,14 +433,28 @@ impl SafetyFilter {
                     hi: part.b - schedule.t0,
                 });
             }
-            mpcs.push(MpcBackup::new(
-                i,
-                part.formula.clone(),
-                schedule,
-                &settings,
-                n,
-                m,
-            ));
+            let backup = if settings.feedback_parts.contains(&(i + 1)) {
+                let goal = target_centre(plant, &part.formula).expect("validated");
+                EventuallyBackup::feedback(FeedbackBackup::new(
+                    i,
+                    part.formula.clone(),
+                    goal,
+                    schedule,
+                    &settings,
+                    n,
+                    m,
+                ))
+            } else {
+                EventuallyBackup::mpc(MpcBackup::new(
+                    i,
+                    part.formula.clone(),
+                    schedule,
+                    &settings,
+                    n,
+                    m,
+                ))
+            };
+            mpcs.push(backup);
         }
         let always = AlwaysSet::new(&task, settings.kappa, settings.gamma_always, n);
         let brake = BrakeBackup::new(settings.brake_horizon, settings.brake_stages, n, m);
@@ -475,8 +493,9 @@ impl SafetyFilter {
         &self.task
     }
 
-    /// The MPC backups, one per Eventually part.
-    pub fn backups(&self) -> &[MpcBackup] {
+    /// The backups, one per Eventually part, in task order (MPC or feedback, see
+    /// [`EventuallyBackup::kind`]).
+    pub fn backups(&self) -> &[EventuallyBackup] {
         &self.mpcs
     }
 
@@ -497,7 +516,7 @@ impl SafetyFilter {
     }
 
     /// Whether an Eventually part's backup runs at `t` (inside `[t₀, b]` and not yet reached).
-    pub fn is_running(&self, backup: &MpcBackup, t: f64) -> bool {
+    pub fn is_running(&self, backup: &EventuallyBackup, t: f64) -> bool {
         !self.satisfied[backup.part] && backup.schedule.is_running(t)
     }
 

@@ -465,6 +465,9 @@ pub struct ControllerFile {
     pub brake_stages: usize,
     /// Braking backup rows at every step.
     pub brake_always: bool,
+    /// Eventually parts (1-based) whose backup is the feedback backup; default none (all MPC).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub feedback_parts: Vec<usize>,
 }
 
 impl Default for ControllerFile {
@@ -487,6 +490,7 @@ impl Default for ControllerFile {
             brake_horizon: s.brake_horizon,
             brake_stages: s.brake_stages,
             brake_always: s.brake_always,
+            feedback_parts: Vec::new(),
         }
     }
 }
@@ -722,7 +726,7 @@ fn optional_keys(table_path: &str) -> &'static [&'static str] {
         "initial" => &["state"],
         "input" => &["lower", "upper"],
         "reference" => &["u", "offset", "amplitude", "frequency", "phase", "value"],
-        "controller" => &["q"],
+        "controller" => &["q", "feedback_parts"],
         "task.N" => &["lead"],
         "task.N.predicates.N" => &[
             "components",
@@ -848,6 +852,8 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
     let reference =
         reference_from(&file.reference, plant.as_ref()).map_err(|(f, msg)| invalid(&f, msg))?;
     let task = task_from(&file, plant.as_ref()).map_err(|(f, msg)| invalid(&f, msg))?;
+    crate::backup::validate_feedback_parts(plant.as_ref(), &task, &settings, &bounds)
+        .map_err(|e| invalid(&e.field, e.message))?;
     let duration = file.duration.unwrap_or_else(|| task.horizon());
     if !(duration.is_finite() && duration > 0.0) {
         return Err(invalid(
@@ -922,6 +928,7 @@ fn settings_from(
         brake_stages: c.brake_stages,
         brake_always: c.brake_always,
         substeps: file.sim.substeps,
+        feedback_parts: c.feedback_parts.clone(),
     };
     settings.validate(m)?;
     Ok(settings)

@@ -15,6 +15,7 @@ pub struct RolloutWork {
     b: DMatrix<f64>,
     k: DMatrix<f64>,
     closed: DMatrix<f64>,
+    step_dt: Vec<f64>,
 }
 
 impl RolloutWork {
@@ -25,6 +26,7 @@ impl RolloutWork {
             b: DMatrix::zeros(n, m),
             k: DMatrix::zeros(m, n),
             closed: DMatrix::zeros(n, n),
+            step_dt: vec![0.0; n],
         }
     }
 }
@@ -117,5 +119,52 @@ pub fn rollout_closed_loop<P, F>(
         work.closed.gemm(1.0, &work.b, &work.k, 1.0);
         let (prev, rest) = sens.split_at_mut(k + 1);
         work.closed.mul_to(&prev[k], &mut rest[0]);
+    }
+}
+
+/// [`rollout_closed_loop`] that also writes the closed-loop stage sensitivities
+/// `D_k = ∂x_k/∂Δ` (row-major, `(K + 1) · n`) of the rollout `x_{k+1} = F_Δ(x_k, π(x_k))` whose `K`
+/// stages all last `Δ`: `D_0 = 0`, `D_{k+1} = (A_k + B_k ∂π/∂x(x_k)) D_k + ∂F_Δ/∂Δ(x_k, π(x_k))`,
+/// with `∂F_Δ/∂Δ` from [`Plant::step_length_derivative`] (exact for every model). The policy must
+/// not depend on `Δ`.
+#[allow(clippy::too_many_arguments)]
+pub fn rollout_closed_loop_stage_length<P, F>(
+    plant: &P,
+    x0: &[f64],
+    stages: usize,
+    dt: f64,
+    mut policy: F,
+    states: &mut [f64],
+    inputs: &mut [f64],
+    sens: &mut [DMatrix<f64>],
+    stage_sens: &mut [f64],
+    work: &mut RolloutWork,
+) where
+    P: Plant + ?Sized,
+    F: FnMut(&[f64], &mut [f64], &mut DMatrix<f64>),
+{
+    let (n, m) = (plant.state_dim(), plant.input_dim());
+    debug_assert_eq!(states.len(), (stages + 1) * n);
+    debug_assert_eq!(stage_sens.len(), (stages + 1) * n);
+    states[..n].copy_from_slice(x0);
+    sens[0].fill_with_identity();
+    stage_sens[..n].iter_mut().for_each(|d| *d = 0.0);
+    for k in 0..stages {
+        let (done, next) = states.split_at_mut((k + 1) * n);
+        let xk = &done[k * n..];
+        let uk = &mut inputs[k * m..(k + 1) * m];
+        policy(xk, uk, &mut work.k);
+        plant.step(xk, uk, dt, &mut next[..n]);
+        plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        plant.step_length_derivative(xk, uk, dt, &mut work.step_dt);
+        work.closed.copy_from(&work.a);
+        work.closed.gemm(1.0, &work.b, &work.k, 1.0);
+        let (prev, rest) = sens.split_at_mut(k + 1);
+        work.closed.mul_to(&prev[k], &mut rest[0]);
+        let (done, next) = stage_sens.split_at_mut((k + 1) * n);
+        let (dk, dnext) = (&done[k * n..], &mut next[..n]);
+        for (i, d) in dnext.iter_mut().enumerate() {
+            *d = work.step_dt[i] + (0..n).map(|j| work.closed[(i, j)] * dk[j]).sum::<f64>();
+        }
     }
 }

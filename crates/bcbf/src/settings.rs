@@ -121,6 +121,10 @@ pub struct Settings {
     pub brake_always: bool,
     /// Plant integration substeps per control period, also the monitor's sampling (default 10).
     pub substeps: usize,
+    /// Eventually parts (1-based, as `bcbf check` numbers them) whose backup is the feedback
+    /// backup instead of the MPC (default none); checked against the task by
+    /// [`crate::backup::validate_feedback_parts`].
+    pub feedback_parts: Vec<usize>,
 }
 
 impl Settings {
@@ -144,6 +148,7 @@ impl Settings {
             brake_stages: 20,
             brake_always: false,
             substeps: 10,
+            feedback_parts: Vec::new(),
         }
     }
 

@@ -3,7 +3,7 @@
 //! and `SafetyFilter::step` returns inputs that satisfy every row (21a)/(21b) rebuilt independently
 //! from the public backup plans.
 
-use bcbf::backup::BackupPlan;
+use bcbf::backup::{BackupKind, BackupPlan, MpcStatus};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
 use bcbf::filter::{FilterQp, QpStatus, RowKind, SafetyFilter, StepReport};
@@ -318,34 +318,84 @@ fn row_from(s: &DMatrix<f64>, grad: &[f64], f: &[f64], g: &DMatrix<f64>) -> (Vec
 /// A rebuilt row: its origin (`RowKind` with the plan's real node index), `a` and `b` of `a·u ≥ b`.
 type KindRow = (RowKind, Vector2<f64>, f64);
 
-/// `∂x_k/∂Δ` of a plan by central differences of re-rolling its inputs with stage length `Δ ± δ`,
-/// independently of the plan's own `stage_sensitivities`. The double integrator's nodes are
-/// quadratic in `Δ`, so the central difference is exact up to rounding for any `δ`; a large one keeps
-/// rounding small.
-fn stage_derivative_fd(plant: &DoubleIntegrator, plan: &BackupPlan, node: usize) -> Vec<f64> {
+/// `∂x_k/∂Δ` of a plan by central differences of re-rolling it with stage length `Δ ± δ`,
+/// independently of the plan's own `stage_sensitivities`: its inputs held (an MPC plan, or a shifted
+/// previous plan), or, for a feedback plan towards `goal`, the go-to-goal policy in closed loop. The
+/// double integrator's open-loop nodes are quadratic in `Δ`, so the central difference is exact up to
+/// rounding for any `δ`; a large one keeps rounding small. Closed-loop nodes are polynomials of
+/// higher degree: two central differences are extrapolated (Richardson) so that the truncation
+/// error stays below rounding with the same large `δ`, unless a saturation switches within `δ`.
+fn stage_derivative_fd(
+    plant: &DoubleIntegrator,
+    plan: &BackupPlan,
+    node: usize,
+    goal: Option<&[f64]>,
+) -> Vec<f64> {
     let k = plan.stages();
     let dt = plan.stage_dt;
-    let delta = 1e-3 * dt;
+    let bounds = InputBounds::symmetric(2, 5.0);
     let roll = |h: f64| {
         let mut states = vec![0.0; (k + 1) * 4];
         let mut sens = vec![DMatrix::zeros(4, 4); k + 1];
         let mut work = RolloutWork::new(4, 2);
-        rollout_open_loop(
-            plant,
-            plan.state(0),
-            &plan.inputs,
-            h,
-            &mut states,
-            &mut sens,
-            &mut work,
-        );
+        match goal {
+            None => rollout_open_loop(
+                plant,
+                plan.state(0),
+                &plan.inputs,
+                h,
+                &mut states,
+                &mut sens,
+                &mut work,
+            ),
+            Some(goal) => {
+                states[..4].copy_from_slice(plan.state(0));
+                let (mut u, mut jac) = (vec![0.0; 2], DMatrix::zeros(2, 4));
+                for s in 0..k {
+                    let xs = states[s * 4..(s + 1) * 4].to_vec();
+                    plant.goal_policy(&xs, goal, &bounds.lower, &bounds.upper, &mut u, &mut jac);
+                    plant.step(&xs, &u, h, &mut states[(s + 1) * 4..(s + 2) * 4]);
+                }
+            }
+        }
         states[node * 4..(node + 1) * 4].to_vec()
     };
-    let (hi, lo) = (roll(dt + delta), roll(dt - delta));
-    hi.iter()
-        .zip(&lo)
-        .map(|(a, b)| (a - b) / (2.0 * delta))
-        .collect()
+    let central = |delta: f64| -> Vec<f64> {
+        let (hi, lo) = (roll(dt + delta), roll(dt - delta));
+        hi.iter()
+            .zip(&lo)
+            .map(|(a, b)| (a - b) / (2.0 * delta))
+            .collect()
+    };
+    let delta = 1e-3 * dt;
+    if goal.is_none() {
+        return central(delta);
+    }
+    // Richardson extrapolation of two central differences: truncation O(δ⁴). Where an input's
+    // saturation switches within δ of Δ (a kink of the closed loop), the extrapolations at δ and
+    // δ/10 disagree and the smaller step is tried.
+    let richardson = |delta: f64| -> Vec<f64> {
+        let (coarse, fine) = (central(delta), central(0.5 * delta));
+        fine.iter()
+            .zip(&coarse)
+            .map(|(f, c)| (4.0 * f - c) / 3.0)
+            .collect()
+    };
+    let mut delta = delta;
+    let mut current = richardson(delta);
+    for _ in 0..3 {
+        delta *= 0.1;
+        let smaller = richardson(delta);
+        let agree = current
+            .iter()
+            .zip(&smaller)
+            .all(|(a, b)| (a - b).abs() <= 1e-7 * (1.0 + a.abs()));
+        if agree {
+            return current;
+        }
+        current = smaller;
+    }
+    current
 }
 
 /// Rebuilds the rows (21a) and (21b) of the last step from the filter's public plans, following
@@ -381,6 +431,12 @@ fn rebuild_rows(
     let mut plans = Vec::new();
     for b in filter.backups() {
         if let (true, Some(plan)) = (filter.is_running(b, t), b.plan()) {
+            // A feedback plan is the closed-loop rollout unless it is the shifted previous plan.
+            let shifted = report
+                .backups
+                .iter()
+                .any(|(p, s)| *p == b.part && *s == MpcStatus::ShiftedPrevious);
+            let goal = b.as_feedback().filter(|_| !shifted).map(|f| f.goal());
             let xk = plan.terminal();
             let h = b
                 .target()
@@ -397,17 +453,17 @@ fn rebuild_rows(
                         .any(|(p, s)| *p == b.part && s.name() == "recovery")
             );
             if contracting {
-                let d = stage_derivative_fd(plant, plan, plan.stages());
+                let d = stage_derivative_fd(plant, plan, plan.stages(), goal);
                 rhs += dot(&grad, &d) / plan.stages() as f64;
             }
             push(RowKind::Eventually(b.part), a, rhs, &mut rows);
-            plans.push((Some(b.part), plan, contracting));
+            plans.push((Some(b.part), plan, contracting, goal));
         }
     }
     if report.brake {
-        plans.push((None, filter.brake_plan(), false));
+        plans.push((None, filter.brake_plan(), false, None));
     }
-    for &(part, plan, contracting) in &plans {
+    for &(part, plan, contracting, goal) in &plans {
         for node in 0..=last(plan.stages()) {
             // Node k carries the Always parts whose window meets the stage [t_{k−1}, t_k] before it.
             let (from, to) = (plan.node_time(node.saturating_sub(1)), plan.node_time(node));
@@ -415,8 +471,8 @@ fn rebuild_rows(
                 let (a, wf) = row_from(&plan.sensitivities[node], &grad, &f, &g);
                 let mut rhs = -always.alpha(h) - wf;
                 if contracting {
-                    rhs +=
-                        dot(&grad, &stage_derivative_fd(plant, plan, node)) / plan.stages() as f64;
+                    rhs += dot(&grad, &stage_derivative_fd(plant, plan, node, goal))
+                        / plan.stages() as f64;
                 }
                 push(RowKind::Always { part, node }, a, rhs, &mut rows);
             }
@@ -477,7 +533,11 @@ fn check_step(
         let hit = (0..rebuilt.len()).find(|&i| !used[i] && same_row(&rebuilt[i], row));
         assert!(
             hit.is_some(),
-            "t = {t}: filter row {row:?} matches no rebuilt row"
+            "t = {t}: filter row {row:?} matches no rebuilt row; rebuilt {:?}",
+            rebuilt
+                .iter()
+                .filter(|r| origin(r.0) == origin(row.0))
+                .collect::<Vec<_>>()
         );
         used[hit.unwrap()] = true;
     }
@@ -587,6 +647,46 @@ fn filter_steps_satisfy_every_row_along_the_paper_run() {
     assert!(solved > steps / 2, "only {solved} of {steps} QPs solved");
 }
 
+/// The same closed loop with feedback backups for both Eventually parts
+/// (`controller.feedback_parts = [2, 3]`): the filter's rows are the rows rebuilt from the
+/// closed-loop plans (their `D_k` by closed-loop finite differences), every Solved step satisfies
+/// them and is the exact QP minimizer, and both targets are reached.
+#[test]
+fn feedback_backup_rows_hold_along_the_paper_run() {
+    let plant = DoubleIntegrator::planar();
+    let settings = Settings {
+        feedback_parts: vec![2, 3],
+        ..Settings::defaults(2)
+    };
+    let dt = settings.dt;
+    let mut filter = paper_filter(&plant, settings);
+    let kinds: Vec<BackupKind> = filter.backups().iter().map(|b| b.kind()).collect();
+    assert_eq!(kinds, [BackupKind::Feedback, BackupKind::Feedback]);
+    let reference = Sinusoid::paper();
+    let (mut x, mut next, mut u_ref) = (vec![0.0; 4], vec![0.0; 4], vec![0.0; 2]);
+    let (mut solved, mut contracting_rows) = (0, 0);
+    let steps = 600;
+    for step in 0..steps {
+        let t = step as f64 * dt;
+        reference.eval(t, &x, &mut u_ref);
+        let (u, report) = check_step(&plant, &mut filter, t, &x, &u_ref);
+        solved += usize::from(report.qp == QpStatus::Solved);
+        contracting_rows += filter
+            .backups()
+            .iter()
+            .filter(|b| filter.is_running(b, t) && b.plan().is_some_and(|p| p.contracting))
+            .count();
+        plant.step(&x, &u, dt, &mut next);
+        std::mem::swap(&mut x, &mut next);
+    }
+    assert!(solved > steps / 2, "only {solved} of {steps} QPs solved");
+    assert!(
+        contracting_rows > 0,
+        "no contracting feedback plan was checked"
+    );
+    assert_eq!(filter.reached(), [false, true, true]);
+}
+
 /// With Remark 4 (`StageZero`), the filter's rows are the k = 0 rows only; they still hold.
 #[test]
 fn stage_zero_rows_hold() {
@@ -619,6 +719,20 @@ proptest! {
         prop_assume!((px - 5.0).hypot(py - 2.0) > 1.6);
         let plant = DoubleIntegrator::planar();
         let mut filter = paper_filter(&plant, Settings::defaults(2));
+        check_step(&plant, &mut filter, t, &x, r.as_slice());
+    }
+
+    /// The same with feedback backups for both Eventually parts.
+    #[test]
+    fn fresh_feedback_filter_steps_satisfy_every_row(
+        px in -1.0..7.0f64, py in -1.0..6.0f64, vx in -2.0..2.0f64, vy in -2.0..2.0f64,
+        t in 0.0..6.0f64, r in vec2(8.0),
+    ) {
+        let x = [px, py, vx, vy];
+        prop_assume!((px - 5.0).hypot(py - 2.0) > 1.6);
+        let plant = DoubleIntegrator::planar();
+        let settings = Settings { feedback_parts: vec![2, 3], ..Settings::defaults(2) };
+        let mut filter = paper_filter(&plant, settings);
         check_step(&plant, &mut filter, t, &x, r.as_slice());
     }
 }

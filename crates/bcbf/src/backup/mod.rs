@@ -1,18 +1,25 @@
-//! Backup controllers: one MPC backup per Eventually part (17)–(19), docs/method.md, and the braking
-//! safety backup for intervals without an Eventually backup, docs/method.md.
+//! Backup controllers: one backup per Eventually part — the MPC backup (17)–(19) or, where
+//! `controller.feedback_parts` selects it, the feedback backup that rolls out the plant's
+//! go-to-goal policy — and the braking safety backup for intervals without an Eventually backup,
+//! docs/method.md.
 //!
 //! A backup produces a [`BackupPlan`]: the trajectory `x_0..x_K` from the current state, the inputs
 //! that generate it, and the sensitivities `S_k = ∂x_k/∂x_0` the filter needs.
 
 mod brake;
 pub mod conic;
+mod feedback;
 mod mpc;
 
 pub use brake::BrakeBackup;
+pub use feedback::{target_centre, validate_feedback_parts, FeedbackBackup};
 pub use mpc::{MpcBackup, MpcStatus};
 
+use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::sensitivity::{rollout_open_loop, stage_length_sensitivity, RolloutWork};
+use crate::settings::InputBounds;
+use crate::spec::StateFormula;
 use nalgebra::DMatrix;
 
 /// A backup trajectory with its inputs and sensitivities.
@@ -161,6 +168,125 @@ impl BackupPlan {
         }
         self.start_time = t;
         self.rollout(plant, x0, dt, work);
+    }
+}
+
+/// Which kind of backup an Eventually part uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BackupKind {
+    /// The MPC backup (17)–(19), [`MpcBackup`] (the default).
+    Mpc,
+    /// The feedback backup, [`FeedbackBackup`] (selected by `controller.feedback_parts`).
+    Feedback,
+}
+
+impl BackupKind {
+    /// A short name for messages and files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            BackupKind::Mpc => "mpc",
+            BackupKind::Feedback => "feedback",
+        }
+    }
+}
+
+#[derive(Debug)]
+enum Backup {
+    Mpc(Box<MpcBackup>),
+    Feedback(Box<FeedbackBackup>),
+}
+
+/// The backup of one Eventually part, of either kind, with the interface the filter and the
+/// recorders use.
+#[derive(Debug)]
+pub struct EventuallyBackup {
+    /// Index of the part in the task.
+    pub part: usize,
+    /// When it runs.
+    pub schedule: Schedule,
+    backup: Backup,
+}
+
+impl EventuallyBackup {
+    /// Wraps an MPC backup.
+    pub fn mpc(backup: MpcBackup) -> Self {
+        EventuallyBackup {
+            part: backup.part,
+            schedule: backup.schedule,
+            backup: Backup::Mpc(Box::new(backup)),
+        }
+    }
+
+    /// Wraps a feedback backup.
+    pub fn feedback(backup: FeedbackBackup) -> Self {
+        EventuallyBackup {
+            part: backup.part,
+            schedule: backup.schedule,
+            backup: Backup::Feedback(Box::new(backup)),
+        }
+    }
+
+    /// The backup's kind.
+    pub fn kind(&self) -> BackupKind {
+        match self.backup {
+            Backup::Mpc(_) => BackupKind::Mpc,
+            Backup::Feedback(_) => BackupKind::Feedback,
+        }
+    }
+
+    /// The MPC backup, if this is one.
+    pub fn as_mpc(&self) -> Option<&MpcBackup> {
+        match &self.backup {
+            Backup::Mpc(b) => Some(b),
+            Backup::Feedback(_) => None,
+        }
+    }
+
+    /// The feedback backup, if this is one.
+    pub fn as_feedback(&self) -> Option<&FeedbackBackup> {
+        match &self.backup {
+            Backup::Feedback(b) => Some(b),
+            Backup::Mpc(_) => None,
+        }
+    }
+
+    /// The target formula `ψ_i`.
+    pub fn target(&self) -> &StateFormula {
+        match &self.backup {
+            Backup::Mpc(b) => b.target(),
+            Backup::Feedback(b) => b.target(),
+        }
+    }
+
+    /// The current plan, if any.
+    pub fn plan(&self) -> Option<&BackupPlan> {
+        match &self.backup {
+            Backup::Mpc(b) => b.plan(),
+            Backup::Feedback(b) => b.plan(),
+        }
+    }
+
+    /// Forgets the previous plan.
+    pub fn reset(&mut self) {
+        match &mut self.backup {
+            Backup::Mpc(b) => b.reset(),
+            Backup::Feedback(b) => b.reset(),
+        }
+    }
+
+    /// Solves (MPC) or rolls out (feedback) the backup from state `x` at time `t`.
+    pub fn solve<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        x: &[f64],
+        t: f64,
+        always: &AlwaysSet,
+        bounds: &InputBounds,
+    ) -> MpcStatus {
+        match &mut self.backup {
+            Backup::Mpc(b) => b.solve(plant, x, t, always, bounds),
+            Backup::Feedback(b) => b.solve(plant, x, t, always, bounds),
+        }
     }
 }
 

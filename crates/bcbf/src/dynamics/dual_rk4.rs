@@ -134,6 +134,67 @@ pub fn rk4_field_step<F: DualField + ?Sized>(
     rk4_dual(field, x, u, dt, substeps, out);
 }
 
+/// `∂F_Δ/∂Δ` of the RK4 map [`rk4_field_step`] at `(x, u)` into `out`: the same scheme run once
+/// on [`Dual64`] with the derivative direction on the step length (each substep lasts `Δ/substeps`),
+/// exact to rounding. Nothing allocates.
+///
+/// # Panics
+/// If `n` or `m` exceeds [`MAX_DIM`] or `substeps` is 0.
+pub fn rk4_field_step_length_derivative<F: DualField + ?Sized>(
+    field: &F,
+    x: &[f64],
+    u: &[f64],
+    dt: f64,
+    substeps: usize,
+    out: &mut [f64],
+) {
+    let (n, m) = (x.len(), u.len());
+    assert!(
+        n <= MAX_DIM && m <= MAX_DIM && substeps > 0,
+        "rk4_field_step_length_derivative: n, m ≤ MAX_DIM and substeps ≥ 1"
+    );
+    let h = Dual64::new(dt / substeps as f64, 1.0 / substeps as f64);
+    let zero = Dual64::from_re(0.0);
+    let mut ud = [zero; MAX_DIM];
+    for (d, &v) in ud.iter_mut().zip(u) {
+        *d = Dual64::from_re(v);
+    }
+    let (mut y, mut k1, mut k2, mut k3, mut k4, mut tmp) = (
+        [zero; MAX_DIM],
+        [zero; MAX_DIM],
+        [zero; MAX_DIM],
+        [zero; MAX_DIM],
+        [zero; MAX_DIM],
+        [zero; MAX_DIM],
+    );
+    for (d, &v) in y.iter_mut().zip(x) {
+        *d = Dual64::from_re(v);
+    }
+    let ud = &ud[..m];
+    let half = h * 0.5;
+    for _ in 0..substeps {
+        field.field(&y[..n], ud, &mut k1[..n]);
+        for i in 0..n {
+            tmp[i] = y[i] + k1[i] * half;
+        }
+        field.field(&tmp[..n], ud, &mut k2[..n]);
+        for i in 0..n {
+            tmp[i] = y[i] + k2[i] * half;
+        }
+        field.field(&tmp[..n], ud, &mut k3[..n]);
+        for i in 0..n {
+            tmp[i] = y[i] + k3[i] * h;
+        }
+        field.field(&tmp[..n], ud, &mut k4[..n]);
+        for i in 0..n {
+            y[i] += (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (h / 6.0);
+        }
+    }
+    for (o, d) in out.iter_mut().zip(&y[..n]) {
+        *o = d.eps;
+    }
+}
+
 /// The exact Jacobians `A = ∂F_Δ/∂x` and `B = ∂F_Δ/∂u` of the RK4 map [`rk4_field_step`], by
 /// `n + m` forward passes on [`Dual64`].
 pub fn rk4_field_jacobians<F: DualField + ?Sized>(

@@ -29,7 +29,7 @@ mod unicycle;
 pub use double_integrator::DoubleIntegrator;
 pub use dual_rk4::{
     field_drift, field_input_matrix, field_jacobians, rk4_dual, rk4_field_jacobians,
-    rk4_field_jacobians_vec, rk4_field_step, DualField,
+    rk4_field_jacobians_vec, rk4_field_step, rk4_field_step_length_derivative, DualField,
 };
 pub use dynamic_unicycle::{DynamicUnicycle, DynamicUnicycleParams};
 pub use planar_quadrotor::{PlanarQuadrotor, PlanarQuadrotorParams};
@@ -133,6 +133,20 @@ pub trait Plant: Send + Sync {
         u: &mut [f64],
         jac: &mut DMatrix<f64>,
     );
+
+    /// `∂F_Δ/∂Δ (x, u)` into `out` (length `n`): how one step's end state moves with the step
+    /// length, `u` held. The default is the vector field at the end state, `f(x⁺) + g(x⁺) u` with
+    /// `x⁺ = F_Δ(x, u)`, exact for an exact discretization (the flow); the RK4 models override it
+    /// with the derivative of their scheme ([`rk4_field_step_length_derivative`]), exact to rounding.
+    ///
+    /// # Panics
+    /// The default panics if `n` exceeds [`MAX_DIM`] (its stack buffer).
+    fn step_length_derivative(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
+        let n = x.len();
+        let mut end = [0.0; MAX_DIM];
+        self.step(x, u, dt, &mut end[..n]);
+        self.vector_field(&end[..n], u, out);
+    }
 
     /// Whether `F_Δ` is linear in `(x, u)` (then the MPC needs no trust region). Default `false`.
     fn is_linear(&self) -> bool {

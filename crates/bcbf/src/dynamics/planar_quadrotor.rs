@@ -23,7 +23,8 @@
 
 use super::{
     check_count, check_positive, clamped_policy, field_drift, field_input_matrix, field_jacobians,
-    rk4_field_jacobians_vec, rk4_field_step, DualField, ParamError, Plant,
+    rk4_field_jacobians_vec, rk4_field_step, rk4_field_step_length_derivative, DualField,
+    ParamError, Plant,
 };
 use nalgebra::DMatrix;
 use num_dual::{Dual64, DualNum};
@@ -204,6 +205,9 @@ impl Plant for PlanarQuadrotor {
     }
     fn step(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
         rk4_field_step(self, x, u, dt, self.params.substeps, out);
+    }
+    fn step_length_derivative(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
+        rk4_field_step_length_derivative(self, x, u, dt, self.params.substeps, out);
     }
     fn step_jacobians(
         &self,

@@ -21,7 +21,8 @@
 
 use super::{
     check_count, check_positive, clamped_policy, field_drift, field_input_matrix, field_jacobians,
-    rk4_field_jacobians_vec, rk4_field_step, saturate, DualField, ParamError, Plant,
+    rk4_field_jacobians_vec, rk4_field_step, rk4_field_step_length_derivative, saturate, DualField,
+    ParamError, Plant,
 };
 use nalgebra::DMatrix;
 use num_dual::{Dual64, DualNum};
@@ -167,6 +168,9 @@ impl Plant for Unicycle {
     }
     fn step(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
         rk4_field_step(self, x, u, dt, self.params.substeps, out);
+    }
+    fn step_length_derivative(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
+        rk4_field_step_length_derivative(self, x, u, dt, self.params.substeps, out);
     }
     fn step_jacobians(
         &self,

@@ -1,0 +1,319 @@
+//! The feedback backup of one Eventually part `F[a,b] ψ`, docs/method.md: the plant's go-to-goal
+//! policy [`Plant::goal_policy`] towards the centre of `ψ`'s ball or box, rolled out on the same
+//! [`Schedule`] as the MPC backup (horizon `H(t) = min(T, b − t)`, `K` stages of `Δ = H/K`,
+//! contracting for `t > b − T`), with closed-loop sensitivities
+//! `S_{k+1} = (A_k + B_k Π_k) S_k` and closed-loop stage sensitivities
+//! `D_{k+1} = (A_k + B_k Π_k) D_k + ∂F_Δ/∂Δ(x_k, π(x_k))`, `Π_k = ∂π/∂x(x_k)`
+//! ([`rollout_closed_loop_stage_length`]).
+//!
+//! No optimization runs: a rollout whose terminal `h_ψ(x_K) ≥ 0` and whose nodes keep the Always set
+//! is a plan ([`MpcStatus::Solved`] with 0 iterations). Otherwise the MPC's fallbacks apply, in the
+//! same order and counted the same way ([`crate::fallback`]): the previous plan shifted by one step
+//! ([`MpcStatus::ShiftedPrevious`], its inputs held, open-loop sensitivities); with no previous plan
+//! (or a previous recovery plan), the policy rolled out over the rest of the window `b − t`
+//! (contracting) if that keeps the Always set ([`MpcStatus::Recovery`] with 0 iterations: its row
+//! (21a), with `h_ψ(x_K) < 0` unless it reaches by `b`, pulls the state towards the target); else
+//! a previous plan shifted, else no plan ([`MpcStatus::Infeasible`]).
+
+use super::{BackupPlan, MpcStatus, Schedule};
+use crate::barrier::AlwaysSet;
+use crate::dynamics::Plant;
+use crate::sensitivity::{rollout_closed_loop_stage_length, RolloutWork};
+use crate::settings::{InputBounds, Settings, SettingsError};
+use crate::spec::{Shape, Side, StateFormula, Task, Temporal};
+use nalgebra::DMatrix;
+
+/// How far below 0 the rollout's terminal `h_ψ` (and its nodes' `h_G`) may be and still count.
+const TOLERANCE: f64 = 1e-6;
+
+/// Horizons shorter than this are treated as expired.
+const MIN_HORIZON: f64 = 1e-6;
+
+/// The goal of the feedback backup for the target `ψ` on `plant`: the centre of `ψ`'s ball or box,
+/// ordered as the plant's position components. `ψ` must be a single predicate, inside a ball or a
+/// box over exactly the plant's position components; otherwise the reason is returned.
+pub fn target_centre<P: Plant + ?Sized>(
+    plant: &P,
+    target: &StateFormula,
+) -> Result<Vec<f64>, String> {
+    let [mu] = target.literals() else {
+        return Err(format!(
+            "its target is a conjunction of {} predicates, which has no single centre; the feedback backup needs one ball or box",
+            target.literals().len()
+        ));
+    };
+    if mu.side() != Side::Inside {
+        return Err("its target is the outside of a shape, which has no centre".into());
+    }
+    let centre: Vec<f64> = match mu.shape() {
+        Shape::Ball { center, .. } => center.clone(),
+        Shape::Box { lower, upper } => lower
+            .iter()
+            .zip(upper)
+            .map(|(l, u)| 0.5 * (l + u))
+            .collect(),
+        Shape::HalfPlane { .. } => {
+            return Err("its target is a half-plane, which has no centre".into())
+        }
+        Shape::Expression { .. } => {
+            return Err("its target is an expression predicate, which has no centre".into())
+        }
+    };
+    let position = plant.position();
+    let mut goal = vec![f64::NAN; position.len()];
+    let names = plant.state_names();
+    let pos_names: Vec<&str> = position.iter().map(|&i| names[i].as_str()).collect();
+    let same_set =
+        mu.indices().len() == position.len() && mu.indices().iter().all(|i| position.contains(i));
+    if !same_set {
+        return Err(format!(
+            "its target is over [{}], the feedback backup drives the position [{}]: the target must be over exactly the position components",
+            mu.components().join(", "),
+            pos_names.join(", ")
+        ));
+    }
+    for (c, i) in centre.iter().zip(mu.indices()) {
+        let j = position.iter().position(|p| p == i).expect("checked");
+        goal[j] = *c;
+    }
+    Ok(goal)
+}
+
+/// Checks `settings.feedback_parts` against the task and the plant: each number must be a 1-based
+/// Eventually part, at most once, whose target has a centre ([`target_centre`]), and the plant must
+/// have a go-to-goal policy. Errors name `controller.feedback_parts`.
+pub fn validate_feedback_parts<P: Plant + ?Sized>(
+    plant: &P,
+    task: &Task,
+    settings: &Settings,
+    bounds: &InputBounds,
+) -> Result<(), SettingsError> {
+    let err = |message: String| SettingsError {
+        field: "controller.feedback_parts".into(),
+        message,
+    };
+    let parts = task.parts();
+    for (j, &p) in settings.feedback_parts.iter().enumerate() {
+        if p == 0 || p > parts.len() {
+            return Err(err(format!(
+                "part {p} does not exist: the task has parts 1 to {} (as `bcbf check` numbers them)",
+                parts.len()
+            )));
+        }
+        if settings.feedback_parts[..j].contains(&p) {
+            return Err(err(format!("part {p} is listed twice")));
+        }
+        let part = &parts[p - 1];
+        if part.op != Temporal::Eventually {
+            return Err(err(format!(
+                "part {p} is an Always part; only Eventually parts have a backup to choose"
+            )));
+        }
+        target_centre(plant, &part.formula).map_err(|why| err(format!("part {p}: {why}")))?;
+    }
+    if !settings.feedback_parts.is_empty() {
+        let (n, m) = (plant.state_dim(), plant.input_dim());
+        let x = vec![0.0; n];
+        let goal = vec![0.0; plant.position().len()];
+        let mut u = vec![0.0; m];
+        let mut jac = DMatrix::zeros(m, n);
+        if !plant.goal_policy(&x, &goal, &bounds.lower, &bounds.upper, &mut u, &mut jac) {
+            return Err(err(format!(
+                "the model `{}` has no go-to-goal policy, so no part can use a feedback backup (docs/models.md)",
+                plant.name()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The feedback backup of one Eventually part, with its buffers and previous plan.
+#[derive(Debug)]
+pub struct FeedbackBackup {
+    /// Index of the part in the task.
+    pub part: usize,
+    /// When it runs.
+    pub schedule: Schedule,
+    target: StateFormula,
+    goal: Vec<f64>,
+    kappa: f64,
+    stages: usize,
+    plan: BackupPlan,
+    candidate: BackupPlan,
+    has_plan: bool,
+    recovering: bool,
+    work: RolloutWork,
+    grad: Vec<f64>,
+    scratch: Vec<f64>,
+}
+
+impl FeedbackBackup {
+    /// The feedback backup of part `part` (`F[a,b] ψ`) towards `goal` (from [`target_centre`]), with
+    /// `settings.stages` stages.
+    pub fn new(
+        part: usize,
+        target: StateFormula,
+        goal: Vec<f64>,
+        schedule: Schedule,
+        settings: &Settings,
+        n: usize,
+        m: usize,
+    ) -> Self {
+        let k = settings.stages;
+        FeedbackBackup {
+            part,
+            schedule,
+            target,
+            goal,
+            kappa: settings.kappa,
+            stages: k,
+            plan: BackupPlan::new(n, m, k),
+            candidate: BackupPlan::new(n, m, k),
+            has_plan: false,
+            recovering: false,
+            work: RolloutWork::new(n, m),
+            grad: vec![0.0; n],
+            scratch: vec![0.0; n],
+        }
+    }
+
+    /// The target formula `ψ_i`.
+    pub fn target(&self) -> &StateFormula {
+        &self.target
+    }
+
+    /// The goal the policy drives the position to, in the order of [`Plant::position`].
+    pub fn goal(&self) -> &[f64] {
+        &self.goal
+    }
+
+    /// The current plan, if any.
+    pub fn plan(&self) -> Option<&BackupPlan> {
+        self.has_plan.then_some(&self.plan)
+    }
+
+    /// Forgets the previous plan.
+    pub fn reset(&mut self) {
+        self.has_plan = false;
+        self.recovering = false;
+    }
+
+    /// Rolls the policy out from `x` at time `t` into the candidate plan, with stage length `dt`.
+    /// Panics if the plant has no go-to-goal policy (checked by [`validate_feedback_parts`]).
+    fn roll_candidate<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        x: &[f64],
+        t: f64,
+        dt: f64,
+        bounds: &InputBounds,
+    ) {
+        let plan = &mut self.candidate;
+        plan.start_time = t;
+        plan.stage_dt = dt;
+        let goal = &self.goal;
+        rollout_closed_loop_stage_length(
+            plant,
+            x,
+            self.stages,
+            dt,
+            |xk, u, jac| {
+                let supported = plant.goal_policy(xk, goal, &bounds.lower, &bounds.upper, u, jac);
+                assert!(supported, "the plant has a go-to-goal policy (validated)");
+            },
+            &mut plan.states,
+            &mut plan.inputs,
+            &mut plan.sensitivities,
+            &mut plan.stage_sensitivities,
+            &mut self.work,
+        );
+    }
+
+    /// Replaces the plan by the previous plan's inputs shifted to start at `t`, rolled out open loop
+    /// from `x` with stage length `dt` (the MPC's [`MpcStatus::ShiftedPrevious`]).
+    fn shift_previous<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        x: &[f64],
+        t: f64,
+        dt: f64,
+        contracting: bool,
+    ) {
+        self.candidate
+            .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
+        std::mem::swap(&mut self.plan, &mut self.candidate);
+        self.plan.contracting = contracting;
+    }
+
+    /// The candidate's terminal `h_ψ(x_K)` (the filter's smooth value).
+    fn candidate_terminal_h(&mut self) -> f64 {
+        self.target.smooth_value(
+            self.candidate.terminal(),
+            self.kappa,
+            &mut self.grad,
+            &mut self.scratch,
+        )
+    }
+
+    /// Whether the candidate keeps the Always set at its nodes `1..K` (each over its stage's time).
+    fn candidate_keeps_always(&mut self, always: &AlwaysSet) -> bool {
+        let plan = &self.candidate;
+        (1..=self.stages).all(|k| {
+            let (lo, hi) = (plan.node_time(k - 1), plan.node_time(k));
+            match always.value_grad_with(plan.state(k), lo, hi, &mut self.grad, &mut self.scratch) {
+                Some(h) => h >= -TOLERANCE,
+                None => true,
+            }
+        })
+    }
+
+    /// Rolls the backup out from state `x` at time `t`; the status says what plan it keeps, with
+    /// the MPC's meanings (module documentation).
+    pub fn solve<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        x: &[f64],
+        t: f64,
+        always: &AlwaysSet,
+        bounds: &InputBounds,
+    ) -> MpcStatus {
+        let horizon = self.schedule.backup_horizon(t);
+        if horizon < MIN_HORIZON {
+            self.has_plan = false;
+            return MpcStatus::Expired;
+        }
+        let dt = horizon / self.stages as f64;
+        let contracting = self.schedule.epsilon_contracting(t);
+        self.roll_candidate(plant, x, t, dt, bounds);
+        if self.candidate_terminal_h() >= -TOLERANCE && self.candidate_keeps_always(always) {
+            std::mem::swap(&mut self.plan, &mut self.candidate);
+            self.plan.contracting = contracting;
+            self.has_plan = true;
+            self.recovering = false;
+            return MpcStatus::Solved { iterations: 0 };
+        }
+        let warm = self.has_plan;
+        if warm && !self.recovering {
+            self.shift_previous(plant, x, t, dt, contracting);
+            return MpcStatus::ShiftedPrevious;
+        }
+        // No rollout reaches the target within H(t): roll out over the rest of the window, b − t
+        // (all the task asks for), whose horizon contracts, as the MPC's recovery plan does.
+        let recovery_dt = (self.schedule.b - t).max(horizon) / self.stages as f64;
+        self.roll_candidate(plant, x, t, recovery_dt, bounds);
+        if self.candidate_keeps_always(always) {
+            std::mem::swap(&mut self.plan, &mut self.candidate);
+            self.plan.contracting = true;
+            self.has_plan = true;
+            self.recovering = true;
+            return MpcStatus::Recovery { iterations: 0 };
+        }
+        if warm {
+            self.shift_previous(plant, x, t, dt, contracting);
+            return MpcStatus::ShiftedPrevious;
+        }
+        self.has_plan = false;
+        self.recovering = false;
+        MpcStatus::Infeasible
+    }
+}
