@@ -749,3 +749,88 @@ fn a_start_inside_the_obstacle_is_warned_about() {
     let o = bcbf(&["check"]);
     assert!(!String::from_utf8_lossy(&o.stdout).contains("warning"));
 }
+
+/// `controller.feedback_parts = [2, 3]` puts both Eventually parts of the paper scenario on feedback
+/// backups: `check` says which backup each part uses, and the run satisfies the task without a
+/// fallback.
+#[test]
+fn feedback_backups_run_the_paper_scenario() {
+    let o = bcbf(&["check"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(out.matches("MPC backup from t0").count(), 2, "{out}");
+    let o = bcbf(&["check", "--set", "controller.feedback_parts=[3]"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("MPC backup from t0 = 0 s"), "{out}");
+    assert!(
+        out.contains("feedback backup (go-to-goal towards [6, 5]) from t0 = 3 s"),
+        "{out}"
+    );
+
+    let dir = temp_dir("feedback");
+    let o = bcbf(&[
+        "run",
+        "--out",
+        dir.to_str().unwrap(),
+        "--no-plots",
+        "--set",
+        "controller.feedback_parts=[2,3]",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "stderr: {}", stderr(&o));
+    let s = summary(&dir);
+    assert_eq!(s["satisfied"], true);
+    let fallbacks = s["fallbacks"].as_object().unwrap();
+    assert!(
+        fallbacks.values().all(|v| v.as_u64() == Some(0)),
+        "{fallbacks:?}"
+    );
+    let steps = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    assert!(
+        steps.contains(",solved,"),
+        "the feedback backups report their status"
+    );
+}
+
+/// Bad `controller.feedback_parts` exit 2 with a message naming the key and the part.
+#[test]
+fn bad_feedback_parts_are_rejected() {
+    let cases = [
+        (
+            "[1]",
+            "controller.feedback_parts: part 1 is an Always part; only Eventually parts have a backup to choose",
+        ),
+        (
+            "[4]",
+            "controller.feedback_parts: part 4 does not exist: the task has parts 1 to 3 (as `bcbf check` numbers them)",
+        ),
+        ("[2,2]", "controller.feedback_parts: part 2 is listed twice"),
+        ("2", "invalid type: integer `2`, expected a sequence"),
+    ];
+    for (value, message) in cases {
+        let assignment = format!("controller.feedback_parts={value}");
+        let o = bcbf(&["check", "--set", &assignment]);
+        assert_eq!(o.status.code(), Some(2), "{value}");
+        assert!(stderr(&o).contains(message), "{value}: {}", stderr(&o));
+    }
+    // A target without a centre: part 3 as a half-plane.
+    let dir = temp_dir("feedback-half-plane");
+    let file = edited_paper(
+        &dir,
+        "let target2  = norm(p - [6, 5])^2 <= 1^2;",
+        "let target2  = px >= 6;",
+    );
+    let o = bcbf(&[
+        "check",
+        file.to_str().unwrap(),
+        "--set",
+        "controller.feedback_parts=[3]",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains(
+            "controller.feedback_parts: part 3: its target is a half-plane, which has no centre"
+        ),
+        "{}",
+        stderr(&o)
+    );
+}

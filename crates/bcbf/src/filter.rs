@@ -290,6 +290,40 @@ pub struct StepReport {
     pub filter_time: Duration,
 }
 
+impl StepReport {
+    /// An empty report (no backups, QP solved, no rows).
+    pub fn new() -> Self {
+        StepReport {
+            backups: Vec::new(),
+            brake: false,
+            qp: QpStatus::Solved,
+            rows: 0,
+            events: FallbackCounts::default(),
+            terminal_h: Vec::new(),
+            backup_time: Duration::ZERO,
+            filter_time: Duration::ZERO,
+        }
+    }
+
+    /// Empties the report, keeping its lists' capacity.
+    pub fn clear(&mut self) {
+        self.backups.clear();
+        self.brake = false;
+        self.qp = QpStatus::Solved;
+        self.rows = 0;
+        self.events = FallbackCounts::default();
+        self.terminal_h.clear();
+        self.backup_time = Duration::ZERO;
+        self.filter_time = Duration::ZERO;
+    }
+}
+
+impl Default for StepReport {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// Errors in setting up a filter.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FilterError {
@@ -529,18 +563,26 @@ impl SafetyFilter {
         u_ref: &[f64],
         u: &mut [f64],
     ) -> StepReport {
+        let mut report = StepReport::new();
+        self.step_into(plant, t, x, u_ref, u, &mut report);
+        report
+    }
+
+    /// [`SafetyFilter::step`] writing into `report`, whose lists are cleared and reused: once they
+    /// have grown to the number of Eventually parts, a step whose backups allocate nothing (the
+    /// feedback and braking backups) allocates nothing.
+    pub fn step_into<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        t: f64,
+        x: &[f64],
+        u_ref: &[f64],
+        u: &mut [f64],
+        report: &mut StepReport,
+    ) {
         let start = Instant::now();
         self.update_reached(t, x);
-        let mut report = StepReport {
-            backups: Vec::new(),
-            brake: false,
-            qp: QpStatus::Solved,
-            rows: 0,
-            events: FallbackCounts::default(),
-            terminal_h: Vec::new(),
-            backup_time: Duration::ZERO,
-            filter_time: Duration::ZERO,
-        };
+        report.clear();
         // Backups (17)–(19) and their sensitivities.
         for k in 0..self.mpcs.len() {
             if !self.is_running(&self.mpcs[k], t) {
@@ -595,7 +637,6 @@ impl SafetyFilter {
         }
         self.bounds.clamp(u);
         report.filter_time = after_backups.elapsed();
-        report
     }
 
     /// Marks Eventually parts whose target holds now, inside their window.

@@ -1,13 +1,14 @@
 //! The per-step path allocates nothing after set-up: a counting global allocator (counting only on
 //! the thread that asks) around `SafetyFilter::step` and `FilterQp::solve` after warm-up.
 //!
-//! Proven here: the filter QP (rows, active-set solve) and the braking-backup path allocate nothing.
-//! Not yet: a step that runs an MPC backup still allocates (Clarabel is set up per convex
+//! Proven here: the filter QP (rows, active-set solve), the braking-backup path and the
+//! feedback-backup path (`controller.feedback_parts`, with the step report reused through
+//! `SafetyFilter::step_into`) allocate nothing. Not yet: a step that runs an MPC backup still allocates (Clarabel is set up per convex
 //! subproblem, and the step report lists the backups' statuses); the count is printed by
 //! `mpc_step_allocations_are_reported` and given in BENCHMARKS.md.
 
 use bcbf::dynamics::{DoubleIntegrator, Plant};
-use bcbf::filter::SafetyFilter;
+use bcbf::filter::{SafetyFilter, StepReport};
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::sim::{Reference, Sinusoid};
 use bcbf::spec::{Predicate, Task};
@@ -116,4 +117,47 @@ fn mpc_step_allocations_are_reported() {
         "MPC steps allocate: {allocations} allocations over {mpc_steps} steps ({} per step)",
         allocations / mpc_steps
     );
+}
+
+/// The paper task with feedback backups for both Eventually parts, through `step_into` with one
+/// reused report: after ten warm-up steps, the 590 steps of both windows and the hand-off (feedback
+/// rollouts, braking backup, filter QP) allocate nothing.
+#[test]
+fn feedback_backup_path_allocates_nothing() {
+    let plant = DoubleIntegrator::planar();
+    let p = ["px", "py"];
+    let task = Task::builder(plant.state_names())
+        .always(0.0, 6.0, obstacle())
+        .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
+        .eventually(3.2, 6.0, Predicate::ball_inside(&p, &[6.0, 5.0], 1.0))
+        .build()
+        .unwrap();
+    let settings = Settings {
+        feedback_parts: vec![2, 3],
+        ..Settings::defaults(2)
+    };
+    let dt = settings.dt;
+    let mut filter =
+        SafetyFilter::new(&plant, task, settings, InputBounds::symmetric(2, 5.0)).unwrap();
+    let reference = Sinusoid::paper();
+    let (mut x, mut next) = (vec![0.0; 4], vec![0.0; 4]);
+    let (mut u, mut u_ref) = (vec![0.0; 2], vec![0.0; 2]);
+    let mut report = StepReport::new();
+    let (mut total, mut backup_steps) = (0, 0);
+    for step in 0..600 {
+        let t = step as f64 * dt;
+        reference.eval(t, &x, &mut u_ref);
+        let ((), n) = count(|| filter.step_into(&plant, t, &x, &u_ref, &mut u, &mut report));
+        if step >= 10 {
+            total += n;
+            backup_steps += usize::from(!report.backups.is_empty());
+        }
+        plant.step(&x, &u, dt, &mut next);
+        std::mem::swap(&mut x, &mut next);
+    }
+    assert!(
+        backup_steps > 400,
+        "only {backup_steps} steps ran a feedback backup"
+    );
+    assert_eq!(total, 0, "the feedback backup path allocated");
 }

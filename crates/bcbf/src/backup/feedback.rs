@@ -42,9 +42,6 @@ pub fn target_centre<P: Plant + ?Sized>(
             target.literals().len()
         ));
     };
-    if mu.side() != Side::Inside {
-        return Err("its target is the outside of a shape, which has no centre".into());
-    }
     let centre: Vec<f64> = match mu.shape() {
         Shape::Ball { center, .. } => center.clone(),
         Shape::Box { lower, upper } => lower
@@ -59,6 +56,9 @@ pub fn target_centre<P: Plant + ?Sized>(
             return Err("its target is an expression predicate, which has no centre".into())
         }
     };
+    if mu.side() != Side::Inside {
+        return Err("its target is the outside of a ball or box, which has no centre".into());
+    }
     let position = plant.position();
     let mut goal = vec![f64::NAN; position.len()];
     let names = plant.state_names();
