@@ -70,6 +70,11 @@ fn three_obstacles() {
     run_scenario("three_obstacles.toml");
 }
 
+#[test]
+fn planar_quadrotor() {
+    run_scenario("planar_quadrotor.toml");
+}
+
 /// Each model kind loads with its defaults and reports its names; a parameter of another kind, a
 /// misspelt one and an out-of-range one are rejected with the field and the kind's parameters.
 #[test]
