@@ -1,6 +1,7 @@
 //! Criterion benchmarks of the control step (issue 5): per phase on the paper scenario (MPC backup
 //! solve, sensitivities, filter QP, whole step) and the scaling families in `K`, in the number of
-//! Always parts and in the number of simultaneously running Eventually parts.
+//! Always parts and in the number of simultaneously running Eventually parts; and the whole step
+//! with feedback backups instead of MPC backups.
 //!
 //! Every benchmark replays a recorded closed loop: the scenario is simulated once, its control
 //! instants `(t, x, u_ref)` are kept, and each measured iteration is the next call of that closed
@@ -250,12 +251,25 @@ fn scaling(c: &mut Criterion) {
     group.finish();
 }
 
+/// The whole paper scenario (600 steps) with feedback backups for both targets
+/// (`controller.feedback_parts = [2, 3]`), against the same scenario with MPC backups in `paper/step`.
+fn feedback(c: &mut Criterion) {
+    let settings = Settings {
+        feedback_parts: vec![2, 3],
+        ..Settings::defaults(2)
+    };
+    let case = Case::paper(settings, 0, 0, 600);
+    c.bench_function("feedback/step", |b| {
+        b.iter_custom(|iters| case.time_steps(iters))
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default()
         .sample_size(20)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(4));
-    targets = paper, scaling
+    targets = paper, scaling, feedback
 }
 criterion_main!(benches);
