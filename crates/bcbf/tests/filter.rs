@@ -318,14 +318,16 @@ fn row_from(s: &DMatrix<f64>, grad: &[f64], f: &[f64], g: &DMatrix<f64>) -> (Vec
 /// A rebuilt row: its origin (`RowKind` with the plan's real node index), `a` and `b` of `a·u ≥ b`.
 type KindRow = (RowKind, Vector2<f64>, f64);
 
-/// `∂x_k/∂Δ` of a plan by central differences of re-rolling it with stage length `Δ ± δ`,
-/// independently of the plan's own `stage_sensitivities`: its inputs held (an MPC plan, or a shifted
-/// previous plan), or, for a feedback plan towards `goal`, the go-to-goal policy in closed loop. The
-/// double integrator's open-loop nodes are quadratic in `Δ`, so the central difference is exact up to
-/// rounding for any `δ`; a large one keeps rounding small. Closed-loop nodes are polynomials of
-/// higher degree: two central differences are extrapolated (Richardson) so that the truncation
-/// error stays below rounding with the same large `δ`, unless a saturation switches within `δ`.
-fn stage_derivative_fd(
+/// `∂x_k/∂Δ` of a plan for the rebuilt rows. An open-loop plan (an MPC plan, or a shifted previous
+/// plan): central differences of re-rolling its inputs with stage length `Δ ± δ`, independently of
+/// the plan's own `stage_sensitivities`; its nodes are quadratic in `Δ`, so the difference is exact
+/// up to rounding for any `δ`, and a large one keeps rounding small. A feedback plan towards `goal`:
+/// the plan's own `D_k`, checked here against Richardson-extrapolated central differences of the
+/// closed-loop rollout (polynomials of high degree in `Δ`, not exact) to `10⁻⁵` relative, wherever
+/// the closed loop is smooth within `δ` (the extrapolations at `δ` and `δ/10` agree; a saturation
+/// switching within `δ` is a kink, where they do not). The closed-loop difference is not precise
+/// enough to rebuild rows to `10⁻⁹`; `tests/feedback.rs` checks `D_k` on more models.
+fn stage_derivative(
     plant: &DoubleIntegrator,
     plan: &BackupPlan,
     node: usize,
@@ -367,13 +369,9 @@ fn stage_derivative_fd(
             .map(|(a, b)| (a - b) / (2.0 * delta))
             .collect()
     };
-    let delta = 1e-3 * dt;
     if goal.is_none() {
-        return central(delta);
+        return central(1e-3 * dt);
     }
-    // Richardson extrapolation of two central differences: truncation O(δ⁴). Where an input's
-    // saturation switches within δ of Δ (a kink of the closed loop), the extrapolations at δ and
-    // δ/10 disagree and the smaller step is tried.
     let richardson = |delta: f64| -> Vec<f64> {
         let (coarse, fine) = (central(delta), central(0.5 * delta));
         fine.iter()
@@ -381,21 +379,22 @@ fn stage_derivative_fd(
             .map(|(f, c)| (4.0 * f - c) / 3.0)
             .collect()
     };
-    let mut delta = delta;
-    let mut current = richardson(delta);
-    for _ in 0..3 {
-        delta *= 0.1;
-        let smaller = richardson(delta);
-        let agree = current
-            .iter()
-            .zip(&smaller)
-            .all(|(a, b)| (a - b).abs() <= 1e-7 * (1.0 + a.abs()));
-        if agree {
-            return current;
-        }
-        current = smaller;
+    // At least 1e-7 in absolute terms (rounding), at most a tenth of Δ.
+    let delta = dt * (1e-7 / dt).clamp(1e-3, 0.1);
+    let (coarse, fine) = (richardson(delta), richardson(0.1 * delta));
+    let close = |a: &[f64], b: &[f64], tol: f64| {
+        a.iter()
+            .zip(b)
+            .all(|(x, y)| (x - y).abs() <= tol * (1.0 + x.abs()))
+    };
+    let own = plan.stage_sensitivity(node).to_vec();
+    if close(&coarse, &fine, 1e-6) {
+        assert!(
+            close(&own, &coarse, 1e-5),
+            "D_{node} = {own:?}, closed-loop finite difference {coarse:?}"
+        );
     }
-    current
+    own
 }
 
 /// Rebuilds the rows (21a) and (21b) of the last step from the filter's public plans, following
@@ -453,7 +452,7 @@ fn rebuild_rows(
                         .any(|(p, s)| *p == b.part && s.name() == "recovery")
             );
             if contracting {
-                let d = stage_derivative_fd(plant, plan, plan.stages(), goal);
+                let d = stage_derivative(plant, plan, plan.stages(), goal);
                 rhs += dot(&grad, &d) / plan.stages() as f64;
             }
             push(RowKind::Eventually(b.part), a, rhs, &mut rows);
@@ -471,7 +470,7 @@ fn rebuild_rows(
                 let (a, wf) = row_from(&plan.sensitivities[node], &grad, &f, &g);
                 let mut rhs = -always.alpha(h) - wf;
                 if contracting {
-                    rhs += dot(&grad, &stage_derivative_fd(plant, plan, node, goal))
+                    rhs += dot(&grad, &stage_derivative(plant, plan, node, goal))
                         / plan.stages() as f64;
                 }
                 push(RowKind::Always { part, node }, a, rhs, &mut rows);
