@@ -1,7 +1,7 @@
 //! The feedback backup (docs/method.md): its closed-loop sensitivities `S_k = ∂x_k/∂x₀` and stage
 //! sensitivities `D_k = ∂x_k/∂Δ` equal central finite differences of the closed-loop rollout
-//! `x_{k+1} = F_Δ(x_k, π_goal(x_k))` on the double integrator, the unicycle, the dynamic unicycle
-//! and the planar quadrotor at random states; `∂F_Δ/∂Δ` of every model equals a central
+//! `x_{k+1} = F_Δ(x_k, π_goal(x_k))` on the single and double integrators, the unicycle, the
+//! dynamic unicycle and the planar quadrotor at random states; `∂F_Δ/∂Δ` of every model equals a central
 //! difference of its step; the statuses follow the MPC's fallbacks; `controller.feedback_parts` is
 //! validated with messages naming the key.
 
@@ -43,6 +43,10 @@ fn case(kind: usize) -> Case {
                 lower: vec![-3.0, -3.0],
                 upper: vec![3.0, 3.0],
             },
+        },
+        4 => Case {
+            plant: Box::new(SingleIntegrator::new()),
+            bounds: InputBounds::symmetric(2, 2.0),
         },
         _ => Case {
             plant: Box::new(PlanarQuadrotor::default()),
@@ -196,6 +200,7 @@ fn state_strategy(kind: usize) -> BoxedStrategy<Vec<f64>> {
         1 => (-3.0..3.0f64, -3.0..3.0f64, -3.0..3.0f64)
             .prop_map(|(a, b, c)| vec![a, b, c])
             .boxed(),
+        4 => prop::collection::vec(-3.0..3.0f64, 2).boxed(),
         2 => (-3.0..3.0f64, -3.0..3.0f64, -3.0..3.0f64, -1.0..1.0f64)
             .prop_map(|(a, b, c, d)| vec![a, b, c, d])
             .boxed(),
@@ -213,7 +218,7 @@ fn state_strategy(kind: usize) -> BoxedStrategy<Vec<f64>> {
 }
 
 fn model_and_state() -> impl Strategy<Value = (usize, Vec<f64>, f64, f64, f64)> {
-    (0..4usize).prop_flat_map(|kind| {
+    (0..5usize).prop_flat_map(|kind| {
         (
             Just(kind),
             state_strategy(kind),
@@ -228,7 +233,7 @@ proptest! {
     #![proptest_config(ProptestConfig { failure_persistence: None, ..ProptestConfig::with_cases(48) })]
 
     /// The plan's `S_k` and `D_k` equal central differences of the closed-loop rollout, at random
-    /// states, goals and times (fixed and contracting horizons), on four models.
+    /// states, goals and times (fixed and contracting horizons), on five models.
     #[test]
     fn feedback_sensitivities_match_finite_differences(
         (kind, x0, gx, gy, t) in model_and_state()
