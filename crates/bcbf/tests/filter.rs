@@ -3,7 +3,7 @@
 //! and `SafetyFilter::step` returns inputs that satisfy every row (21a)/(21b) rebuilt independently
 //! from the public backup plans.
 
-use bcbf::backup::BackupPlan;
+use bcbf::backup::{BackupKind, BackupPlan, MpcStatus};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
 use bcbf::filter::{FilterQp, QpStatus, RowKind, SafetyFilter, StepReport};
@@ -318,34 +318,83 @@ fn row_from(s: &DMatrix<f64>, grad: &[f64], f: &[f64], g: &DMatrix<f64>) -> (Vec
 /// A rebuilt row: its origin (`RowKind` with the plan's real node index), `a` and `b` of `a·u ≥ b`.
 type KindRow = (RowKind, Vector2<f64>, f64);
 
-/// `∂x_k/∂Δ` of a plan by central differences of re-rolling its inputs with stage length `Δ ± δ`,
-/// independently of the plan's own `stage_sensitivities`. The double integrator's nodes are
-/// quadratic in `Δ`, so the central difference is exact up to rounding for any `δ`; a large one keeps
-/// rounding small.
-fn stage_derivative_fd(plant: &DoubleIntegrator, plan: &BackupPlan, node: usize) -> Vec<f64> {
+/// `∂x_k/∂Δ` of a plan for the rebuilt rows. An open-loop plan (an MPC plan, or a shifted previous
+/// plan): central differences of re-rolling its inputs with stage length `Δ ± δ`, independently of
+/// the plan's own `stage_sensitivities`; its nodes are quadratic in `Δ`, so the difference is exact
+/// up to rounding for any `δ`, and a large one keeps rounding small. A feedback plan towards `goal`:
+/// the plan's own `D_k`, checked here against Richardson-extrapolated central differences of the
+/// closed-loop rollout (polynomials of high degree in `Δ`, not exact) to `10⁻⁵` relative, wherever
+/// the closed loop is smooth within `δ` (the extrapolations at `δ` and `δ/10` agree; a saturation
+/// switching within `δ` is a kink, where they do not). The closed-loop difference is not precise
+/// enough to rebuild rows to `10⁻⁹`; `tests/feedback.rs` checks `D_k` on more models.
+fn stage_derivative(
+    plant: &DoubleIntegrator,
+    plan: &BackupPlan,
+    node: usize,
+    goal: Option<&[f64]>,
+) -> Vec<f64> {
     let k = plan.stages();
     let dt = plan.stage_dt;
-    let delta = 1e-3 * dt;
+    let bounds = InputBounds::symmetric(2, 5.0);
     let roll = |h: f64| {
         let mut states = vec![0.0; (k + 1) * 4];
         let mut sens = vec![DMatrix::zeros(4, 4); k + 1];
         let mut work = RolloutWork::new(4, 2);
-        rollout_open_loop(
-            plant,
-            plan.state(0),
-            &plan.inputs,
-            h,
-            &mut states,
-            &mut sens,
-            &mut work,
-        );
+        match goal {
+            None => rollout_open_loop(
+                plant,
+                plan.state(0),
+                &plan.inputs,
+                h,
+                &mut states,
+                &mut sens,
+                &mut work,
+            ),
+            Some(goal) => {
+                states[..4].copy_from_slice(plan.state(0));
+                let (mut u, mut jac) = (vec![0.0; 2], DMatrix::zeros(2, 4));
+                for s in 0..k {
+                    let xs = states[s * 4..(s + 1) * 4].to_vec();
+                    plant.goal_policy(&xs, goal, &bounds.lower, &bounds.upper, &mut u, &mut jac);
+                    plant.step(&xs, &u, h, &mut states[(s + 1) * 4..(s + 2) * 4]);
+                }
+            }
+        }
         states[node * 4..(node + 1) * 4].to_vec()
     };
-    let (hi, lo) = (roll(dt + delta), roll(dt - delta));
-    hi.iter()
-        .zip(&lo)
-        .map(|(a, b)| (a - b) / (2.0 * delta))
-        .collect()
+    let central = |delta: f64| -> Vec<f64> {
+        let (hi, lo) = (roll(dt + delta), roll(dt - delta));
+        hi.iter()
+            .zip(&lo)
+            .map(|(a, b)| (a - b) / (2.0 * delta))
+            .collect()
+    };
+    if goal.is_none() {
+        return central(1e-3 * dt);
+    }
+    let richardson = |delta: f64| -> Vec<f64> {
+        let (coarse, fine) = (central(delta), central(0.5 * delta));
+        fine.iter()
+            .zip(&coarse)
+            .map(|(f, c)| (4.0 * f - c) / 3.0)
+            .collect()
+    };
+    // At least 1e-7 in absolute terms (rounding), at most a tenth of Δ.
+    let delta = dt * (1e-7 / dt).clamp(1e-3, 0.1);
+    let (coarse, fine) = (richardson(delta), richardson(0.1 * delta));
+    let close = |a: &[f64], b: &[f64], tol: f64| {
+        a.iter()
+            .zip(b)
+            .all(|(x, y)| (x - y).abs() <= tol * (1.0 + x.abs()))
+    };
+    let own = plan.stage_sensitivity(node).to_vec();
+    if close(&coarse, &fine, 1e-6) {
+        assert!(
+            close(&own, &coarse, 1e-5),
+            "D_{node} = {own:?}, closed-loop finite difference {coarse:?}"
+        );
+    }
+    own
 }
 
 /// Rebuilds the rows (21a) and (21b) of the last step from the filter's public plans, following
@@ -381,6 +430,12 @@ fn rebuild_rows(
     let mut plans = Vec::new();
     for b in filter.backups() {
         if let (true, Some(plan)) = (filter.is_running(b, t), b.plan()) {
+            // A feedback plan is the closed-loop rollout unless it is the shifted previous plan.
+            let shifted = report
+                .backups
+                .iter()
+                .any(|(p, s)| *p == b.part && *s == MpcStatus::ShiftedPrevious);
+            let goal = b.as_feedback().filter(|_| !shifted).map(|f| f.goal());
             let xk = plan.terminal();
             let h = b
                 .target()
@@ -397,17 +452,17 @@ fn rebuild_rows(
                         .any(|(p, s)| *p == b.part && s.name() == "recovery")
             );
             if contracting {
-                let d = stage_derivative_fd(plant, plan, plan.stages());
+                let d = stage_derivative(plant, plan, plan.stages(), goal);
                 rhs += dot(&grad, &d) / plan.stages() as f64;
             }
             push(RowKind::Eventually(b.part), a, rhs, &mut rows);
-            plans.push((Some(b.part), plan, contracting));
+            plans.push((Some(b.part), plan, contracting, goal));
         }
     }
     if report.brake {
-        plans.push((None, filter.brake_plan(), false));
+        plans.push((None, filter.brake_plan(), false, None));
     }
-    for &(part, plan, contracting) in &plans {
+    for &(part, plan, contracting, goal) in &plans {
         for node in 0..=last(plan.stages()) {
             // Node k carries the Always parts whose window meets the stage [t_{k−1}, t_k] before it.
             let (from, to) = (plan.node_time(node.saturating_sub(1)), plan.node_time(node));
@@ -415,8 +470,8 @@ fn rebuild_rows(
                 let (a, wf) = row_from(&plan.sensitivities[node], &grad, &f, &g);
                 let mut rhs = -always.alpha(h) - wf;
                 if contracting {
-                    rhs +=
-                        dot(&grad, &stage_derivative_fd(plant, plan, node)) / plan.stages() as f64;
+                    rhs += dot(&grad, &stage_derivative(plant, plan, node, goal))
+                        / plan.stages() as f64;
                 }
                 push(RowKind::Always { part, node }, a, rhs, &mut rows);
             }
@@ -477,7 +532,11 @@ fn check_step(
         let hit = (0..rebuilt.len()).find(|&i| !used[i] && same_row(&rebuilt[i], row));
         assert!(
             hit.is_some(),
-            "t = {t}: filter row {row:?} matches no rebuilt row"
+            "t = {t}: filter row {row:?} matches no rebuilt row; rebuilt {:?}",
+            rebuilt
+                .iter()
+                .filter(|r| origin(r.0) == origin(row.0))
+                .collect::<Vec<_>>()
         );
         used[hit.unwrap()] = true;
     }
@@ -587,6 +646,46 @@ fn filter_steps_satisfy_every_row_along_the_paper_run() {
     assert!(solved > steps / 2, "only {solved} of {steps} QPs solved");
 }
 
+/// The same closed loop with feedback backups for both Eventually parts
+/// (`controller.feedback_parts = [2, 3]`): the filter's rows are the rows rebuilt from the
+/// closed-loop plans (their `D_k` by closed-loop finite differences), every Solved step satisfies
+/// them and is the exact QP minimizer, and both targets are reached.
+#[test]
+fn feedback_backup_rows_hold_along_the_paper_run() {
+    let plant = DoubleIntegrator::planar();
+    let settings = Settings {
+        feedback_parts: vec![2, 3],
+        ..Settings::defaults(2)
+    };
+    let dt = settings.dt;
+    let mut filter = paper_filter(&plant, settings);
+    let kinds: Vec<BackupKind> = filter.backups().iter().map(|b| b.kind()).collect();
+    assert_eq!(kinds, [BackupKind::Feedback, BackupKind::Feedback]);
+    let reference = Sinusoid::paper();
+    let (mut x, mut next, mut u_ref) = (vec![0.0; 4], vec![0.0; 4], vec![0.0; 2]);
+    let (mut solved, mut contracting_rows) = (0, 0);
+    let steps = 600;
+    for step in 0..steps {
+        let t = step as f64 * dt;
+        reference.eval(t, &x, &mut u_ref);
+        let (u, report) = check_step(&plant, &mut filter, t, &x, &u_ref);
+        solved += usize::from(report.qp == QpStatus::Solved);
+        contracting_rows += filter
+            .backups()
+            .iter()
+            .filter(|b| filter.is_running(b, t) && b.plan().is_some_and(|p| p.contracting))
+            .count();
+        plant.step(&x, &u, dt, &mut next);
+        std::mem::swap(&mut x, &mut next);
+    }
+    assert!(solved > steps / 2, "only {solved} of {steps} QPs solved");
+    assert!(
+        contracting_rows > 0,
+        "no contracting feedback plan was checked"
+    );
+    assert_eq!(filter.reached(), [false, true, true]);
+}
+
 /// With Remark 4 (`StageZero`), the filter's rows are the k = 0 rows only; they still hold.
 #[test]
 fn stage_zero_rows_hold() {
@@ -619,6 +718,20 @@ proptest! {
         prop_assume!((px - 5.0).hypot(py - 2.0) > 1.6);
         let plant = DoubleIntegrator::planar();
         let mut filter = paper_filter(&plant, Settings::defaults(2));
+        check_step(&plant, &mut filter, t, &x, r.as_slice());
+    }
+
+    /// The same with feedback backups for both Eventually parts.
+    #[test]
+    fn fresh_feedback_filter_steps_satisfy_every_row(
+        px in -1.0..7.0f64, py in -1.0..6.0f64, vx in -2.0..2.0f64, vy in -2.0..2.0f64,
+        t in 0.0..6.0f64, r in vec2(8.0),
+    ) {
+        let x = [px, py, vx, vy];
+        prop_assume!((px - 5.0).hypot(py - 2.0) > 1.6);
+        let plant = DoubleIntegrator::planar();
+        let settings = Settings { feedback_parts: vec![2, 3], ..Settings::defaults(2) };
+        let mut filter = paper_filter(&plant, settings);
         check_step(&plant, &mut filter, t, &x, r.as_slice());
     }
 }
