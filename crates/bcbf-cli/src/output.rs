@@ -78,6 +78,7 @@ pub fn write_steps(path: &Path, run: &Run, parts: &[(usize, bool)]) -> Result<()
     for (p, eventually) in parts {
         if *eventually {
             header.push(format!("backup_{}", p + 1));
+            header.push(format!("iterations_{}", p + 1));
             header.push(format!("terminal_h_{}", p + 1));
         }
     }
@@ -96,12 +97,10 @@ pub fn write_steps(path: &Path, run: &Run, parts: &[(usize, bool)]) -> Result<()
         row.extend(s.h.iter().map(|h| h.to_string()));
         for (p, eventually) in parts {
             if *eventually {
-                let status = s
-                    .backups
-                    .iter()
-                    .find(|(q, _)| q == p)
-                    .map(|(_, b)| b.name());
-                row.push(status.unwrap_or("").to_string());
+                let status = s.backups.iter().find(|(q, _)| q == p).map(|(_, b)| b);
+                row.push(status.map_or("", |b| b.name()).to_string());
+                let iterations = status.and_then(|b| b.iterations());
+                row.push(iterations.map_or(String::new(), |k| k.to_string()));
                 let h = s
                     .terminal_h
                     .iter()

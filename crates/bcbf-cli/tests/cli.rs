@@ -72,7 +72,7 @@ fn default_run_is_the_satisfied_paper_scenario() {
     let mut step_lines = steps.lines();
     assert_eq!(
         step_lines.next(),
-        Some("step,t,active,h_1,h_2,h_3,backup_2,terminal_h_2,backup_3,terminal_h_3,brake,qp,rows,backup_us,filter_us,step_us")
+        Some("step,t,active,h_1,h_2,h_3,backup_2,iterations_2,terminal_h_2,backup_3,iterations_3,terminal_h_3,brake,qp,rows,backup_us,filter_us,step_us")
     );
     assert_eq!(step_lines.count(), 600);
     let s = summary(&out);

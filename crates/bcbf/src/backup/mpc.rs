@@ -139,6 +139,16 @@ impl MpcStatus {
         )
     }
 
+    /// The convex subproblems solved, where the status carries them.
+    pub fn iterations(&self) -> Option<usize> {
+        match self {
+            Self::Solved { iterations }
+            | Self::NotConverged { iterations }
+            | Self::Recovery { iterations } => Some(*iterations),
+            _ => None,
+        }
+    }
+
     /// A short name for files.
     pub fn name(&self) -> &'static str {
         match self {
