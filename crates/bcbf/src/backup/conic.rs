@@ -9,9 +9,12 @@
 //! every iterate of the sequential scheme satisfies the true constraints. Expression predicates, whose
 //! curvature is not known, are linearized too, without that guarantee.
 
+pub mod ipm;
+
 use crate::spec::{Predicate, Shape};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use ipm::{Cones, Ipm, IpmSettings, IpmStatus, Rows};
 
 /// An affine expression `Σ cᵢ zᵢ + constant` over the program's variables.
 #[derive(Debug, Clone, Default)]
@@ -159,6 +162,31 @@ pub struct ConicProgram {
     p_diag: Vec<f64>,
     grad: Vec<f64>,
     cache: SolverCache,
+    solver: ConicSolver,
+    ipm: IpmWork,
+}
+
+/// Which solver [`ConicProgram::solve`] uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ConicSolver {
+    /// The structured interior-point solver of [`ipm`]; a solve it cannot finish (iteration limit,
+    /// numerical failure) is handed to Clarabel.
+    Ipm,
+    /// Clarabel only (the default: see BENCHMARKS.md for why).
+    #[default]
+    Clarabel,
+}
+
+/// The structured solver, its row-form data and its counters.
+#[derive(Debug, Default)]
+struct IpmWork {
+    solver: Ipm,
+    rows: Rows,
+    cones: Cones,
+    terms: Vec<(usize, f64)>,
+    /// Solves finished by the structured solver, and those handed to Clarabel.
+    finished: usize,
+    handed_over: usize,
 }
 
 /// The Clarabel solver of the last solve and the structure it was built for: a program with the
@@ -406,9 +434,158 @@ impl ConicProgram {
         (self.cache.built, self.cache.reused)
     }
 
-    /// Solves with Clarabel, reusing the previous solve's solver when the structure is the same.
-    /// Never panics on infeasibility: the status says what happened.
+    /// A copy of the program's data (rows, cones, objective), without solver state.
+    pub fn snapshot(&self) -> ConicProgram {
+        ConicProgram {
+            n: self.n,
+            eq: self.eq.clone(),
+            ineq: self.ineq.clone(),
+            socs: self.socs.clone(),
+            q: self.q.clone(),
+            p_diag: self.p_diag.clone(),
+            grad: self.grad.clone(),
+            solver: self.solver,
+            ..ConicProgram::default()
+        }
+    }
+
+    /// The objective `½ zᵀPz + qᵀz` at `z`.
+    pub fn objective(&self, z: &[f64]) -> f64 {
+        (0..self.n)
+            .map(|i| 0.5 * self.p_diag[i] * z[i] * z[i] + self.q[i] * z[i])
+            .sum()
+    }
+
+    /// The largest violation of the program's constraints at `z`: `|e|` on equalities, `−e` on
+    /// inequalities, `‖(e₁, …)‖ − e₀` on cones (0 when `z` is feasible).
+    pub fn violation(&self, z: &[f64]) -> f64 {
+        let value = |e: &Affine| e.constant + e.terms.iter().map(|&(j, v)| v * z[j]).sum::<f64>();
+        let eq = self.eq.iter().map(|e| value(e).abs());
+        let ineq = self.ineq.iter().map(|e| -value(e));
+        let socs = self.socs.iter().map(|c| {
+            let t = value(&c[0]);
+            let r = c[1..].iter().map(|e| value(e).powi(2)).sum::<f64>().sqrt();
+            r - t
+        });
+        eq.chain(ineq).chain(socs).fold(0.0, f64::max)
+    }
+
+    /// A second-order cone `(e₀, e₁, …) ∈ SOC`, `e₀ ≥ ‖(e₁, …)‖`.
+    pub fn second_order_cone(&mut self, rows: Vec<Affine>) {
+        self.socs.push(rows);
+    }
+
+    /// Replaces this program's data by `other`'s, keeping this program's solvers (so that a
+    /// program of the same structure reuses them, as in the MPC).
+    pub fn load(&mut self, other: &ConicProgram) {
+        self.n = other.n;
+        self.eq.clone_from(&other.eq);
+        self.ineq.clone_from(&other.ineq);
+        self.socs.clone_from(&other.socs);
+        self.q.clone_from(&other.q);
+        self.p_diag.clone_from(&other.p_diag);
+    }
+
+    /// Number of variables.
+    pub fn variables(&self) -> usize {
+        self.n
+    }
+
+    /// Number of second-order cones.
+    pub fn cone_count(&self) -> usize {
+        self.socs.len()
+    }
+
+    /// Chooses the solver of [`ConicProgram::solve`].
+    pub fn set_solver(&mut self, solver: ConicSolver) {
+        self.solver = solver;
+    }
+
+    /// The solver of [`ConicProgram::solve`].
+    pub fn solver(&self) -> ConicSolver {
+        self.solver
+    }
+
+    /// The structured solver's symbolic analyses, refinement corrections, and the size of its
+    /// factor (envelope entries, unknowns of the reduced system).
+    pub fn ipm_stats(&self) -> (usize, usize, usize, usize) {
+        let (len, dim) = self.ipm.solver.factor_size();
+        (
+            self.ipm.solver.analyses,
+            self.ipm.solver.refinements,
+            len,
+            dim,
+        )
+    }
+
+    /// How many solves the structured solver finished and how many it handed to Clarabel.
+    pub fn ipm_counts(&self) -> (usize, usize) {
+        (self.ipm.finished, self.ipm.handed_over)
+    }
+
+    /// Solves with the chosen solver (the tolerances and iteration limit of `settings` apply to
+    /// both). Never panics on infeasibility: the status says what happened.
     pub fn solve(&mut self, settings: DefaultSettings<f64>) -> ConicSolution {
+        RECORDING.with(|r| {
+            if let Some(list) = r.borrow_mut().as_mut() {
+                list.push(self.snapshot());
+            }
+        });
+        let solver = FORCED.with(|f| f.get()).unwrap_or(self.solver);
+        if solver == ConicSolver::Ipm {
+            if let Some(sol) = self.solve_ipm(&settings) {
+                self.ipm.finished += 1;
+                return sol;
+            }
+            self.ipm.handed_over += 1;
+        }
+        self.solve_clarabel(settings)
+    }
+
+    /// Solves with the structured solver; `None` when it could not decide.
+    pub fn solve_ipm(&mut self, settings: &DefaultSettings<f64>) -> Option<ConicSolution> {
+        let w = &mut self.ipm;
+        w.rows.clear();
+        let mut push = |e: &Affine, rows: &mut Rows| {
+            w.terms.clear();
+            // s = b − A z = constant + terms · z.
+            w.terms.extend(e.terms.iter().map(|&(j, v)| (j, -v)));
+            rows.push(&mut w.terms, e.constant);
+        };
+        self.eq.iter().for_each(|e| push(e, &mut w.rows));
+        self.ineq.iter().for_each(|e| push(e, &mut w.rows));
+        w.cones.socs.clear();
+        for cone in &self.socs {
+            cone.iter().for_each(|e| push(e, &mut w.rows));
+            w.cones.socs.push(cone.len());
+        }
+        w.cones.eq = self.eq.len();
+        w.cones.nonneg = self.ineq.len();
+        let ipm_settings = IpmSettings {
+            max_iter: settings.max_iter,
+            tol_feas: settings.tol_feas,
+            tol_gap_abs: settings.tol_gap_abs,
+            tol_gap_rel: settings.tol_gap_rel,
+            tol_infeas: settings.tol_infeas_rel,
+            tol_infeas_abs: settings.tol_infeas_abs,
+        };
+        let result = w
+            .solver
+            .solve(&self.p_diag, &self.q, &w.rows, &w.cones, &ipm_settings);
+        let status = match result.status {
+            IpmStatus::Solved => SolverStatus::Solved,
+            IpmStatus::PrimalInfeasible => SolverStatus::PrimalInfeasible,
+            IpmStatus::MaxIterations | IpmStatus::NumericalError => return None,
+        };
+        Some(ConicSolution {
+            status,
+            z: w.solver.z().to_vec(),
+            iterations: result.iterations,
+        })
+    }
+
+    /// Solves with Clarabel, reusing the previous solve's solver when the structure is the same.
+    pub fn solve_clarabel(&mut self, settings: DefaultSettings<f64>) -> ConicSolution {
         let m = self.rows();
         let (mut ii, mut jj, mut vv, mut b) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::with_capacity(m));
@@ -456,6 +633,30 @@ impl ConicProgram {
             },
         }
     }
+}
+
+thread_local! {
+    static RECORDING: std::cell::RefCell<Option<Vec<ConicProgram>>> =
+        const { std::cell::RefCell::new(None) };
+    static FORCED: std::cell::Cell<Option<ConicSolver>> = const { std::cell::Cell::new(None) };
+}
+
+/// Runs `f` and returns, with its result, a [`ConicProgram::snapshot`] of every program solved on
+/// this thread meanwhile (for tests and benchmarks that replay the convex subproblems of a run).
+pub fn record_programs<R>(f: impl FnOnce() -> R) -> (R, Vec<ConicProgram>) {
+    let previous = RECORDING.with(|r| r.borrow_mut().replace(Vec::new()));
+    let out = f();
+    let list = RECORDING.with(|r| std::mem::replace(&mut *r.borrow_mut(), previous));
+    (out, list.unwrap_or_default())
+}
+
+/// Runs `f` with every [`ConicProgram::solve`] on this thread using `solver`, whatever the
+/// program's own choice (for comparing whole runs under both solvers).
+pub fn with_solver<R>(solver: ConicSolver, f: impl FnOnce() -> R) -> R {
+    let previous = FORCED.with(|c| c.replace(Some(solver)));
+    let out = f();
+    FORCED.with(|c| c.set(previous));
+    out
 }
 
 /// Quiet Clarabel settings with tight tolerances.

@@ -1,0 +1,1222 @@
+//! A primal-dual interior-point solver for exactly the programs [`ConicProgram`](super::ConicProgram)
+//! builds: `min ½zᵀPz + qᵀz  s.t.  Az + s = b, s ∈ K` with `P` diagonal and positive semidefinite
+//! and `K` a zero cone (the first rows), a nonnegative orthant (the next rows) and second-order cones.
+//!
+//! The method is Mehrotra's predictor–corrector from an infeasible start, with Nesterov–Todd
+//! scaling `W` of every cone (`W s = W⁻¹ y = λ`). Each Newton system eliminates the cone rows,
+//!
+//! ```text
+//! [ P + GᵀW²G   Aₑᵀ ] [dz ]   [ −r_d − Gᵀ(W² r_p + W v) ]
+//! [ Aₑ          0   ] [dyₑ] = [ −r_e                    ]
+//! ```
+//!
+//! (`Aₑ` the equality rows, `G` the cone rows), a quasi-definite system of `n + mₑ` unknowns whose
+//! pattern is that of the program's stages: the dynamics rows couple neighbouring stages only, and so
+//! do the cone rows. The unknowns are ordered once per structure by reverse Cuthill–McKee, which
+//! recovers the stage band whatever the variables' numbering, and the system is factored as `LDLᵀ` in
+//! envelope (profile) storage, where the fill stays inside the band; a small static regularization
+//! is removed by iterative refinement against the exact system. After the first solve of a given
+//! structure nothing is allocated.
+//!
+//! Termination follows Clarabel's criteria (feasibility residuals relative to the data and iterate
+//! sizes, absolute or relative duality gap); primal infeasibility is reported when the dual iterate
+//! is a Farkas certificate to `tol_infeas` (`Aᵀy ≈ 0`, `bᵀy < 0`, `y ∈ K*`). Anything else
+//! (dual infeasibility, stalls, the iteration limit) is reported as not solved, and the caller decides.
+
+// The kernels index several arrays of one length in lock-step; iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
+/// What the solver concluded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IpmStatus {
+    /// Optimal to the tolerances.
+    Solved,
+    /// A Farkas certificate of primal infeasibility was found.
+    PrimalInfeasible,
+    /// The iteration limit was reached.
+    MaxIterations,
+    /// The Newton system or the step failed.
+    NumericalError,
+}
+
+/// Tolerances and limits.
+#[derive(Debug, Clone, Copy)]
+pub struct IpmSettings {
+    /// Iteration limit.
+    pub max_iter: u32,
+    /// Feasibility tolerance (relative to the data and iterate sizes).
+    pub tol_feas: f64,
+    /// Absolute duality-gap tolerance.
+    pub tol_gap_abs: f64,
+    /// Relative duality-gap tolerance.
+    pub tol_gap_rel: f64,
+    /// Relative tolerance of the infeasibility certificates.
+    pub tol_infeas: f64,
+    /// Absolute tolerance of the infeasibility certificates.
+    pub tol_infeas_abs: f64,
+}
+
+impl Default for IpmSettings {
+    fn default() -> Self {
+        IpmSettings {
+            max_iter: 100,
+            tol_feas: 1e-8,
+            tol_gap_abs: 1e-8,
+            tol_gap_rel: 1e-8,
+            tol_infeas: 1e-8,
+            tol_infeas_abs: 1e-8,
+        }
+    }
+}
+
+/// A program in row form: row `r` is `a_r · z + s_r = b_r`.
+#[derive(Debug, Default, Clone)]
+pub struct Rows {
+    /// Start of each row in `cols`/`vals` (`rows + 1` entries).
+    pub ptr: Vec<usize>,
+    /// Column of each entry, strictly increasing within a row.
+    pub cols: Vec<usize>,
+    /// Value of each entry.
+    pub vals: Vec<f64>,
+    /// Right-hand side.
+    pub b: Vec<f64>,
+}
+
+impl Rows {
+    /// Clears, keeping allocations.
+    pub fn clear(&mut self) {
+        self.ptr.clear();
+        self.ptr.push(0);
+        self.cols.clear();
+        self.vals.clear();
+        self.b.clear();
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.b.len()
+    }
+
+    /// Whether there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.b.is_empty()
+    }
+
+    /// Appends a row from `(column, value)` pairs (repeated columns add up; the pairs are sorted in
+    /// place) and its right-hand side.
+    pub fn push(&mut self, terms: &mut [(usize, f64)], b: f64) {
+        terms.sort_unstable_by_key(|t| t.0);
+        let start = self.cols.len();
+        for &(j, v) in terms.iter() {
+            if self.cols.len() > start && *self.cols.last().expect("non-empty") == j {
+                *self.vals.last_mut().expect("non-empty") += v;
+            } else {
+                self.cols.push(j);
+                self.vals.push(v);
+            }
+        }
+        self.ptr.push(self.cols.len());
+        self.b.push(b);
+    }
+
+    fn row(&self, r: usize) -> (&[usize], &[f64]) {
+        let (a, e) = (self.ptr[r], self.ptr[r + 1]);
+        (&self.cols[a..e], &self.vals[a..e])
+    }
+}
+
+/// The cones: `eq` zero-cone rows, then `nonneg` nonnegative rows, then second-order cones of the
+/// given dimensions (`(t, x)` with `t ≥ ‖x‖`).
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct Cones {
+    /// Zero-cone rows.
+    pub eq: usize,
+    /// Nonnegative rows.
+    pub nonneg: usize,
+    /// Second-order cone dimensions.
+    pub socs: Vec<usize>,
+}
+
+/// The structure a symbolic analysis was made for.
+#[derive(Debug, Default, PartialEq, Eq)]
+struct Structure {
+    n: usize,
+    cones: Cones,
+    ptr: Vec<usize>,
+    cols: Vec<usize>,
+}
+
+/// An `LDLᵀ` factorization in envelope storage of a symmetric matrix with a fixed ordering.
+#[derive(Debug, Default)]
+struct Envelope {
+    /// `perm[new] = old`.
+    perm: Vec<usize>,
+    /// `iperm[old] = new`.
+    iperm: Vec<usize>,
+    /// First column of each (permuted) row's envelope.
+    first: Vec<usize>,
+    /// Start of each row in `val`; the row holds columns `first[i]..=i`.
+    start: Vec<usize>,
+    val: Vec<f64>,
+    d: Vec<f64>,
+    /// The sign each pivot must have (+1 for variables, −1 for equality multipliers).
+    sign: Vec<f64>,
+}
+
+impl Envelope {
+    /// Offset of entry `(i, j)` (permuted indices) in `val`.
+    #[inline]
+    fn at(&self, i: usize, j: usize) -> usize {
+        let (i, j) = if i >= j { (i, j) } else { (j, i) };
+        debug_assert!(j >= self.first[i]);
+        self.start[i] + j - self.first[i]
+    }
+
+    /// Offset of the entry of original indices `(a, b)`.
+    #[inline]
+    fn at_orig(&self, a: usize, b: usize) -> usize {
+        self.at(self.iperm[a], self.iperm[b])
+    }
+
+    /// Factors in place; pivots of the wrong sign or too small are replaced by `±reg`.
+    fn factor(&mut self, reg: f64) -> usize {
+        let n = self.first.len();
+        let mut bumped = 0;
+        for i in 0..n {
+            let (fi, ri) = (self.first[i], self.start[i]);
+            for j in fi..i {
+                let (fj, rj) = (self.first[j], self.start[j]);
+                let k0 = fi.max(fj);
+                let (row_i, row_j) = if rj < ri {
+                    let (lo, hi) = self.val.split_at_mut(ri);
+                    (hi, &lo[rj..])
+                } else {
+                    unreachable!("rows are stored in order")
+                };
+                let a = &row_i[k0 - fi..j - fi];
+                let b = &row_j[k0 - fj..j - fj];
+                let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+                row_i[j - fi] -= dot;
+            }
+            let mut d = self.val[ri + i - fi];
+            for k in fi..i {
+                let t = self.val[ri + k - fi];
+                let l = t / self.d[k];
+                d -= t * l;
+                self.val[ri + k - fi] = l;
+            }
+            if d * self.sign[i] <= reg {
+                d = self.sign[i] * reg;
+                bumped += 1;
+            }
+            self.d[i] = d;
+        }
+        bumped
+    }
+
+    /// Solves `LDLᵀ x = b` in place (`x` in original order), with `work` of the same length.
+    fn solve(&self, x: &mut [f64], work: &mut [f64]) {
+        let n = self.first.len();
+        for (i, w) in work.iter_mut().enumerate() {
+            *w = x[self.perm[i]];
+        }
+        for i in 0..n {
+            let (fi, ri) = (self.first[i], self.start[i]);
+            let row = &self.val[ri..ri + i - fi];
+            let dot: f64 = row.iter().zip(&work[fi..i]).map(|(l, v)| l * v).sum();
+            work[i] -= dot;
+        }
+        for (w, d) in work.iter_mut().zip(&self.d) {
+            *w /= d;
+        }
+        for i in (0..n).rev() {
+            let (fi, ri) = (self.first[i], self.start[i]);
+            let xi = work[i];
+            let row = &self.val[ri..ri + i - fi];
+            for (v, l) in work[fi..i].iter_mut().zip(row) {
+                *v -= l * xi;
+            }
+        }
+        for (i, w) in work.iter().enumerate() {
+            x[self.perm[i]] = *w;
+        }
+    }
+}
+
+/// Which scaling matrix [`Ipm::apply_w`] applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Scale {
+    W2,
+    Inv,
+    Inv2,
+}
+
+/// The scaling of one second-order cone: `W = η [w₀ w₁ᵀ; w₁ I + w₁w₁ᵀ/(1 + w₀)]`, `W² = η²(2wwᵀ − J)`.
+#[derive(Debug, Default, Clone, Copy)]
+struct SocScale {
+    eta: f64,
+}
+
+/// The interior-point solver and its workspace.
+#[derive(Debug, Default)]
+pub struct Ipm {
+    structure: Structure,
+    env: Envelope,
+    /// Per cone row, the envelope offsets of its pairs `(a, b)`, `a ≥ b` in the row's order, for
+    /// nonnegative rows; per SOC, those of its clique.
+    pair_ptr: Vec<usize>,
+    pairs: Vec<usize>,
+    /// Union of the columns of each SOC's rows.
+    clique_ptr: Vec<usize>,
+    clique: Vec<usize>,
+    /// Position of each SOC row entry in its clique.
+    clique_pos: Vec<usize>,
+    /// Envelope offsets of `P`'s diagonal and of `Aₑ`'s entries, and of the multipliers' diagonal.
+    diag_pos: Vec<usize>,
+    eq_pos: Vec<usize>,
+    template: Vec<f64>,
+    // Iterates and work vectors.
+    z: Vec<f64>,
+    ye: Vec<f64>,
+    s: Vec<f64>,
+    y: Vec<f64>,
+    dz: Vec<f64>,
+    dye: Vec<f64>,
+    ds: Vec<f64>,
+    dy: Vec<f64>,
+    rd: Vec<f64>,
+    re: Vec<f64>,
+    rp: Vec<f64>,
+    lam: Vec<f64>,
+    w: Vec<f64>,
+    soc: Vec<SocScale>,
+    v: Vec<f64>,
+    t1: Vec<f64>,
+    t2: Vec<f64>,
+    rhs: Vec<f64>,
+    sol: Vec<f64>,
+    work: Vec<f64>,
+    dense: Vec<f64>,
+    u: Vec<f64>,
+    p: Vec<f64>,
+    b3: Vec<f64>,
+    b30: Vec<f64>,
+    rhs0: Vec<f64>,
+    ysol: Vec<f64>,
+    /// Symbolic analyses made.
+    pub analyses: usize,
+    /// Refinement corrections made (over all solves).
+    pub refinements: usize,
+}
+
+/// The result of a solve.
+#[derive(Debug, Clone, Copy)]
+pub struct IpmResult {
+    /// The status.
+    pub status: IpmStatus,
+    /// Iterations.
+    pub iterations: u32,
+}
+
+/// ε of the primal infeasibility certificate.
+const CERTIFICATE_TOLERANCE: f64 = 1e-6;
+const STEP_FRACTION: f64 = 0.99;
+const STATIC_REG: f64 = 1e-8;
+const STATIC_REG_EQ: f64 = 1e-11;
+const DYNAMIC_REG: f64 = 1e-13;
+/// Iterative refinement as Clarabel's: at most 10 corrections, stopping at an error of
+/// `1e-12 + 1e-13 · scale` or when a correction improves the error by less than 5×.
+const REFINE_STEPS: usize = 10;
+const REFINE_ABS: f64 = 1e-12;
+const REFINE_REL: f64 = 1e-13;
+const REFINE_RATIO: f64 = 5.0;
+
+impl Ipm {
+    /// The primal solution of the last solve.
+    pub fn z(&self) -> &[f64] {
+        &self.z
+    }
+
+    /// The dual solution of the last solve (equality rows first, then the cone rows).
+    pub fn dual(&self) -> (&[f64], &[f64]) {
+        (&self.ye, &self.y)
+    }
+
+    /// Entries of the factor's envelope and number of unknowns of the reduced system.
+    pub fn factor_size(&self) -> (usize, usize) {
+        (self.env.val.len(), self.env.first.len())
+    }
+
+    /// The slacks of the cone rows of the last solve.
+    pub fn slacks(&self) -> &[f64] {
+        &self.s
+    }
+
+    /// Orders the reduced system and lays out its envelope for this structure.
+    fn analyse(&mut self, n: usize, rows: &Rows, cones: &Cones) {
+        self.analyses += 1;
+        let me = cones.eq;
+        let nk = n + me;
+        // Adjacency of the reduced system (variables 0..n, multipliers n..n+me), with a marker.
+        let mut adj: Vec<Vec<usize>> = vec![Vec::new(); nk];
+        let mut mark = vec![usize::MAX; nk];
+        let link = |adj: &mut Vec<Vec<usize>>, a: usize, b: usize| {
+            if a != b {
+                adj[a].push(b);
+                adj[b].push(a);
+            }
+        };
+        for r in 0..me {
+            for &j in rows.row(r).0 {
+                link(&mut adj, n + r, j);
+            }
+        }
+        self.pair_ptr.clear();
+        self.pair_ptr.push(0);
+        for r in me..me + cones.nonneg {
+            let cols = rows.row(r).0;
+            for (a, &ca) in cols.iter().enumerate() {
+                for &cb in &cols[..a] {
+                    link(&mut adj, ca, cb);
+                }
+            }
+        }
+        self.clique_ptr.clear();
+        self.clique_ptr.push(0);
+        self.clique.clear();
+        self.clique_pos.clear();
+        let mut r0 = me + cones.nonneg;
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            let base = self.clique.len();
+            for r in r0..r0 + dim {
+                for &j in rows.row(r).0 {
+                    if mark[j] != c {
+                        mark[j] = c;
+                        self.clique.push(j);
+                    }
+                }
+            }
+            for r in r0..r0 + dim {
+                for &j in rows.row(r).0 {
+                    let p = self.clique[base..]
+                        .iter()
+                        .position(|&x| x == j)
+                        .expect("in the clique");
+                    self.clique_pos.push(p);
+                }
+            }
+            let cl = self.clique[base..].to_vec();
+            for (a, &ca) in cl.iter().enumerate() {
+                for &cb in &cl[..a] {
+                    link(&mut adj, ca, cb);
+                }
+            }
+            self.clique_ptr.push(self.clique.len());
+            r0 += dim;
+        }
+        for list in adj.iter_mut() {
+            list.sort_unstable();
+            list.dedup();
+        }
+        // Reverse Cuthill–McKee, component by component, from a pseudo-peripheral node.
+        let degree: Vec<usize> = adj.iter().map(Vec::len).collect();
+        let mut order = Vec::with_capacity(nk);
+        let mut placed = vec![false; nk];
+        let mut level = vec![0usize; nk];
+        let bfs = |start: usize, placed: &mut [bool], level: &mut [usize], out: &mut Vec<usize>| {
+            let begin = out.len();
+            out.push(start);
+            placed[start] = true;
+            level[start] = 0;
+            let mut head = begin;
+            let mut nbrs = Vec::new();
+            while head < out.len() {
+                let v = out[head];
+                head += 1;
+                nbrs.clear();
+                nbrs.extend(adj[v].iter().copied().filter(|&u| !placed[u]));
+                nbrs.sort_by_key(|&u| (degree[u], u));
+                for &u in &nbrs {
+                    placed[u] = true;
+                    level[u] = level[v] + 1;
+                    out.push(u);
+                }
+            }
+            begin
+        };
+        while order.len() < nk {
+            let seed = (0..nk)
+                .filter(|&v| !placed[v])
+                .min_by_key(|&v| (degree[v], v))
+                .expect("an unplaced node");
+            // Pseudo-peripheral node: repeat BFS from the farthest node of least degree.
+            let mut start = seed;
+            let mut depth = 0;
+            for _ in 0..4 {
+                let begin = bfs(start, &mut placed, &mut level, &mut order);
+                let comp: Vec<usize> = order[begin..].to_vec();
+                for &v in &comp {
+                    placed[v] = false;
+                }
+                order.truncate(begin);
+                let far = comp.iter().map(|&v| level[v]).max().unwrap_or(0);
+                if far <= depth && start != seed {
+                    break;
+                }
+                depth = far;
+                start = comp
+                    .iter()
+                    .copied()
+                    .filter(|&v| level[v] == far)
+                    .min_by_key(|&v| (degree[v], v))
+                    .expect("a farthest node");
+            }
+            bfs(start, &mut placed, &mut level, &mut order);
+        }
+        order.reverse();
+        let env = &mut self.env;
+        env.perm.clone_from(&order);
+        env.iperm.resize(nk, 0);
+        for (new, &old) in order.iter().enumerate() {
+            env.iperm[old] = new;
+        }
+        env.first.clear();
+        env.first.extend(0..nk);
+        for (old, list) in adj.iter().enumerate() {
+            let i = env.iperm[old];
+            for &u in list {
+                let j = env.iperm[u];
+                if j < i && j < env.first[i] {
+                    env.first[i] = j;
+                }
+            }
+        }
+        env.start.clear();
+        let mut total = 0;
+        for i in 0..nk {
+            env.start.push(total);
+            total += i - env.first[i] + 1;
+        }
+        env.val.resize(total, 0.0);
+        env.d.resize(nk, 0.0);
+        env.sign.clear();
+        env.sign.resize(nk, 0.0);
+        for (old, &new) in env.iperm.iter().enumerate() {
+            env.sign[new] = if old < n { 1.0 } else { -1.0 };
+        }
+        // Offsets of every contribution.
+        self.pairs.clear();
+        for r in me..me + cones.nonneg {
+            let cols = rows.row(r).0;
+            for (a, &ca) in cols.iter().enumerate() {
+                for &cb in &cols[..=a] {
+                    self.pairs.push(env.at_orig(ca, cb));
+                }
+            }
+            self.pair_ptr.push(self.pairs.len());
+        }
+        for c in 0..cones.socs.len() {
+            let cl = &self.clique[self.clique_ptr[c]..self.clique_ptr[c + 1]];
+            for (a, &ca) in cl.iter().enumerate() {
+                for &cb in &cl[..=a] {
+                    self.pairs.push(env.at_orig(ca, cb));
+                }
+            }
+            self.pair_ptr.push(self.pairs.len());
+        }
+        self.diag_pos.clear();
+        self.diag_pos.extend((0..nk).map(|v| env.at_orig(v, v)));
+        self.eq_pos.clear();
+        for r in 0..me {
+            for &j in rows.row(r).0 {
+                self.eq_pos.push(env.at_orig(n + r, j));
+            }
+        }
+        self.template.resize(total, 0.0);
+        self.structure = Structure {
+            n,
+            cones: cones.clone(),
+            ptr: rows.ptr.clone(),
+            cols: rows.cols.clone(),
+        };
+    }
+
+    fn matches(&self, n: usize, rows: &Rows, cones: &Cones) -> bool {
+        self.structure.n == n
+            && self.structure.cones == *cones
+            && self.structure.ptr == rows.ptr
+            && self.structure.cols == rows.cols
+    }
+
+    fn resize(&mut self, n: usize, me: usize, mc: usize, nsoc: usize) {
+        for v in [&mut self.z, &mut self.dz, &mut self.rd] {
+            v.resize(n, 0.0);
+        }
+        for v in [&mut self.ye, &mut self.dye, &mut self.re] {
+            v.resize(me, 0.0);
+        }
+        for v in [
+            &mut self.s,
+            &mut self.y,
+            &mut self.ds,
+            &mut self.dy,
+            &mut self.rp,
+            &mut self.lam,
+            &mut self.w,
+            &mut self.v,
+            &mut self.t1,
+            &mut self.t2,
+            &mut self.b3,
+            &mut self.b30,
+            &mut self.ysol,
+        ] {
+            v.resize(mc, 0.0);
+        }
+        for v in [&mut self.rhs, &mut self.rhs0, &mut self.sol, &mut self.work] {
+            v.resize(n + me, 0.0);
+        }
+        self.soc.resize(nsoc, SocScale::default());
+        let maxc = (0..nsoc)
+            .map(|c| self.clique_ptr[c + 1] - self.clique_ptr[c])
+            .max()
+            .unwrap_or(0);
+        let maxd = self.structure.cones.socs.iter().copied().max().unwrap_or(0);
+        self.dense.resize(maxc * maxc, 0.0);
+        self.u.resize(maxc.max(maxd), 0.0);
+    }
+
+    /// Solves the program; the solution is then in [`Ipm::z`].
+    pub fn solve(
+        &mut self,
+        p_diag: &[f64],
+        q: &[f64],
+        rows: &Rows,
+        cones: &Cones,
+        settings: &IpmSettings,
+    ) -> IpmResult {
+        let n = q.len();
+        let me = cones.eq;
+        let mc = rows.len() - me;
+        if !self.matches(n, rows, cones) {
+            self.analyse(n, rows, cones);
+        }
+        self.resize(n, me, mc, cones.socs.len());
+        self.p.clear();
+        self.p.extend_from_slice(p_diag);
+        // The constant part of the reduced matrix: P, the regularization, Aₑ.
+        self.template.iter_mut().for_each(|v| *v = 0.0);
+        for j in 0..n {
+            self.template[self.diag_pos[j]] = p_diag[j] + STATIC_REG;
+        }
+        for r in 0..me {
+            self.template[self.diag_pos[n + r]] = -STATIC_REG_EQ;
+        }
+        let mut k = 0;
+        for r in 0..me {
+            for &v in rows.row(r).1 {
+                self.template[self.eq_pos[k]] += v;
+                k += 1;
+            }
+        }
+        let nu = (cones.nonneg + cones.socs.len()) as f64;
+        let norm_b = rows.b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let norm_q = q.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+
+        // Initial point: the least-squares solve with W = I, shifted into the cones.
+        self.w.iter_mut().for_each(|v| *v = 1.0);
+        for sc in self.soc.iter_mut() {
+            sc.eta = 1.0;
+        }
+        self.identity_soc_scaling(cones);
+        if !self.factor_kkt(rows, cones) {
+            return self.fail(IpmStatus::NumericalError, 0);
+        }
+        // [P Aₑᵀ Gᵀ; Aₑ 0 0; G 0 −I] (z, yₑ, y) = (−q, bₑ, h): y = Gz − h, s = −y.
+        for j in 0..n {
+            self.rhs[j] = -q[j];
+        }
+        for r in 0..me {
+            self.rhs[n + r] = rows.b[r];
+        }
+        self.b3.copy_from_slice(&rows.b[me..]);
+        self.solve_full(rows, cones);
+        self.z.copy_from_slice(&self.dz);
+        self.ye.copy_from_slice(&self.dye);
+        for r in 0..mc {
+            self.y[r] = self.dy[r];
+            self.s[r] = -self.dy[r];
+        }
+        shift_into_cone(&mut self.s, cones);
+        shift_into_cone(&mut self.y, cones);
+
+        let mut iter = 0;
+        loop {
+            // Residuals.
+            for j in 0..n {
+                self.rd[j] = p_diag[j] * self.z[j] + q[j];
+            }
+            for r in 0..me {
+                let (cols, vals) = rows.row(r);
+                let mut az = 0.0;
+                for (&j, &v) in cols.iter().zip(vals) {
+                    az += v * self.z[j];
+                    self.rd[j] += v * self.ye[r];
+                }
+                self.re[r] = az - rows.b[r];
+            }
+            for r in 0..mc {
+                let (cols, vals) = rows.row(me + r);
+                let mut gz = 0.0;
+                for (&j, &v) in cols.iter().zip(vals) {
+                    gz += v * self.z[j];
+                    self.rd[j] += v * self.y[r];
+                }
+                self.rp[r] = gz + self.s[r] - rows.b[me + r];
+            }
+            let xpx: f64 = (0..n).map(|j| p_diag[j] * self.z[j] * self.z[j]).sum();
+            let qx: f64 = q.iter().zip(&self.z).map(|(a, b)| a * b).sum();
+            let by: f64 = (0..me).map(|r| rows.b[r] * self.ye[r]).sum::<f64>()
+                + (0..mc).map(|r| rows.b[me + r] * self.y[r]).sum::<f64>();
+            let pobj = 0.5 * xpx + qx;
+            let dobj = -0.5 * xpx - by;
+            let sy: f64 = self.s.iter().zip(&self.y).map(|(a, b)| a * b).sum();
+            let inf = |v: &[f64]| v.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+            let (nz, ns, ny) = (inf(&self.z), inf(&self.s), inf(&self.y).max(inf(&self.ye)));
+            let res_p = inf(&self.re).max(inf(&self.rp));
+            let res_d = inf(&self.rd);
+            let gap = (pobj - dobj).abs();
+            let primal_ok = res_p <= settings.tol_feas * (1.0 + norm_b + nz + ns);
+            let dual_ok = res_d <= settings.tol_feas * (1.0 + norm_q + nz + ny);
+            let gap_ok = gap <= settings.tol_gap_abs
+                || gap <= settings.tol_gap_rel * pobj.abs().min(dobj.abs()).max(1.0);
+            if primal_ok && dual_ok && gap_ok {
+                return IpmResult {
+                    status: IpmStatus::Solved,
+                    iterations: iter,
+                };
+            }
+            // Primal infeasibility: `bᵀy < −ε_abs` and `‖Aᵀy‖₂ < −ε bᵀy` (y is in the dual cone
+            // by construction), so that ŷ = y / (−bᵀy) has bᵀŷ = −1 and ‖Aᵀŷ‖ < ε: no point with
+            // ‖z‖₂ < 1/ε is feasible. The ratio is scale-free (unlike Clarabel's, which is posed
+            // on its homogeneous embedding); dual infeasibility is not detected (the iterates then
+            // diverge until the iteration limit).
+            if !(primal_ok && dual_ok) && by < -settings.tol_infeas_abs {
+                // Aᵀy = r_d − Pz − q.
+                let aty = (0..n)
+                    .map(|j| (self.rd[j] - p_diag[j] * self.z[j] - q[j]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                if aty < -CERTIFICATE_TOLERANCE * by {
+                    return IpmResult {
+                        status: IpmStatus::PrimalInfeasible,
+                        iterations: iter,
+                    };
+                }
+            }
+            if iter >= settings.max_iter {
+                return IpmResult {
+                    status: IpmStatus::MaxIterations,
+                    iterations: iter,
+                };
+            }
+            iter += 1;
+            let mu = sy / nu.max(1.0);
+
+            // Scaling and the Newton matrix.
+            if !self.scale(cones) {
+                return self.fail(IpmStatus::NumericalError, iter);
+            }
+            if !self.factor_kkt(rows, cones) {
+                return self.fail(IpmStatus::NumericalError, iter);
+            }
+            // Predictor: v = −λ.
+            for r in 0..mc {
+                self.v[r] = -self.lam[r];
+            }
+            self.direction(rows, cones);
+            let alpha_a = self.max_step(cones).min(1.0);
+            let mut sy_a = 0.0;
+            for r in 0..mc {
+                sy_a += (self.s[r] + alpha_a * self.ds[r]) * (self.y[r] + alpha_a * self.dy[r]);
+            }
+            let sigma = (sy_a / sy).clamp(0.0, 1.0).powi(3);
+            // Corrector: λ ∘ v = −(λ∘λ + (W ds_a)∘(W⁻¹ dy_a) − σμ e).
+            self.scaled_steps(cones);
+            self.corrector_rhs(cones, sigma * mu);
+            self.direction(rows, cones);
+            let alpha = (STEP_FRACTION * self.max_step(cones)).min(1.0);
+            if alpha.is_nan() || alpha <= 0.0 || !alpha.is_finite() {
+                return self.fail(IpmStatus::NumericalError, iter);
+            }
+            for j in 0..n {
+                self.z[j] += alpha * self.dz[j];
+            }
+            for r in 0..me {
+                self.ye[r] += alpha * self.dye[r];
+            }
+            for r in 0..mc {
+                self.s[r] += alpha * self.ds[r];
+                self.y[r] += alpha * self.dy[r];
+            }
+            if self.z.iter().any(|v| !v.is_finite()) {
+                return self.fail(IpmStatus::NumericalError, iter);
+            }
+        }
+    }
+
+    fn fail(&self, status: IpmStatus, iterations: u32) -> IpmResult {
+        IpmResult { status, iterations }
+    }
+
+    /// The scaling of W = I for the second-order cones (w̄ = e).
+    fn identity_soc_scaling(&mut self, cones: &Cones) {
+        let mut r0 = cones.nonneg;
+        for &dim in &cones.socs {
+            self.w[r0] = 1.0;
+            for i in 1..dim {
+                self.w[r0 + i] = 0.0;
+            }
+            r0 += dim;
+        }
+    }
+
+    /// Nesterov–Todd scalings and λ = W s; `w` holds √(y/s) for nonnegative rows and w̄ per SOC.
+    fn scale(&mut self, cones: &Cones) -> bool {
+        let ml = cones.nonneg;
+        for r in 0..ml {
+            let (s, y) = (self.s[r], self.y[r]);
+            if !(s > 0.0 && y > 0.0) {
+                return false;
+            }
+            self.w[r] = (y / s).sqrt();
+            self.lam[r] = (s * y).sqrt();
+        }
+        let mut r0 = ml;
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            let s = &self.s[r0..r0 + dim];
+            let y = &self.y[r0..r0 + dim];
+            let sj = jnorm(s);
+            let yj = jnorm(y);
+            if !(sj > 0.0 && yj > 0.0) {
+                return false;
+            }
+            let sy: f64 = s.iter().zip(y).map(|(a, b)| a * b).sum::<f64>() / (sj * yj);
+            let gamma = ((1.0 + sy) / 2.0).sqrt();
+            // w̄ = (ȳ + J s̄) / (2γ).
+            let w = &mut self.w[r0..r0 + dim];
+            w[0] = (y[0] / yj + s[0] / sj) / (2.0 * gamma);
+            for i in 1..dim {
+                w[i] = (y[i] / yj - s[i] / sj) / (2.0 * gamma);
+            }
+            let eta = (yj / sj).sqrt();
+            self.soc[c].eta = eta;
+            let (w, s) = (&self.w[r0..r0 + dim], &self.s[r0..r0 + dim]);
+            soc_w(eta, w, s, &mut self.lam[r0..r0 + dim], false);
+            r0 += dim;
+        }
+        true
+    }
+
+    /// Assembles `P + GᵀW²G` (+ regularization) and `Aₑ` and factors it.
+    fn factor_kkt(&mut self, rows: &Rows, cones: &Cones) -> bool {
+        let me = cones.eq;
+        self.env.val.copy_from_slice(&self.template);
+        let ml = cones.nonneg;
+        for r in 0..ml {
+            let w2 = self.w[r] * self.w[r];
+            let vals = rows.row(me + r).1;
+            let pos = &self.pairs[self.pair_ptr[r]..self.pair_ptr[r + 1]];
+            let mut k = 0;
+            for (a, &va) in vals.iter().enumerate() {
+                let wa = w2 * va;
+                for &vb in &vals[..=a] {
+                    self.env.val[pos[k]] += wa * vb;
+                    k += 1;
+                }
+            }
+        }
+        let mut r0 = ml;
+        let mut e0 = 0;
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            // Clique matrix η² (2 uuᵀ − G_cᵀ J G_c), u = G_cᵀ w̄.
+            let (c0, c1) = (self.clique_ptr[c], self.clique_ptr[c + 1]);
+            let nc = c1 - c0;
+            let eta2 = self.soc[c].eta * self.soc[c].eta;
+            let u = &mut self.u[..nc];
+            u.iter_mut().for_each(|v| *v = 0.0);
+            let dense = &mut self.dense[..nc * nc];
+            dense.iter_mut().for_each(|v| *v = 0.0);
+            let mut e = e0;
+            for i in 0..dim {
+                let vals = rows.row(me + r0 + i).1;
+                let wi = self.w[r0 + i];
+                let ji = if i == 0 { -1.0 } else { 1.0 };
+                let posr = &self.clique_pos[e..e + vals.len()];
+                for (&pa, &va) in posr.iter().zip(vals) {
+                    u[pa] += wi * va;
+                    for (&pb, &vb) in posr.iter().zip(vals) {
+                        if pb <= pa {
+                            dense[pa * nc + pb] += ji * va * vb;
+                        }
+                    }
+                }
+                e += vals.len();
+            }
+            e0 = e;
+            let pos = &self.pairs[self.pair_ptr[ml + c]..self.pair_ptr[ml + c + 1]];
+            let mut k = 0;
+            for a in 0..nc {
+                for b in 0..=a {
+                    self.env.val[pos[k]] += eta2 * (2.0 * u[a] * u[b] + dense[a * nc + b]);
+                    k += 1;
+                }
+            }
+            r0 += dim;
+        }
+        self.env.factor(DYNAMIC_REG);
+        self.env.d.iter().all(|d| d.is_finite())
+    }
+
+    /// `out = M x` over the cone rows for `M` one of `W²`, `W⁻¹`, `W⁻²`.
+    fn apply_w(&self, cones: &Cones, x: &[f64], out: &mut [f64], mode: Scale) {
+        let ml = cones.nonneg;
+        for r in 0..ml {
+            let w = self.w[r];
+            out[r] = match mode {
+                Scale::W2 => w * w * x[r],
+                Scale::Inv => x[r] / w,
+                Scale::Inv2 => x[r] / (w * w),
+            };
+        }
+        let mut r0 = ml;
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            let w = &self.w[r0..r0 + dim];
+            let (xs, os) = (&x[r0..r0 + dim], &mut out[r0..r0 + dim]);
+            let eta = self.soc[c].eta;
+            match mode {
+                Scale::Inv => soc_w(eta, w, xs, os, true),
+                Scale::W2 | Scale::Inv2 => {
+                    // W² = η²(2wwᵀ − J), W⁻² = η⁻²(2JwwᵀJ − J).
+                    let (e2, sg) = if mode == Scale::W2 {
+                        (eta * eta, 1.0)
+                    } else {
+                        (1.0 / (eta * eta), -1.0)
+                    };
+                    let wx: f64 = w[0] * xs[0]
+                        + sg * w[1..].iter().zip(&xs[1..]).map(|(a, b)| a * b).sum::<f64>();
+                    os[0] = e2 * (2.0 * w[0] * wx - xs[0]);
+                    for i in 1..dim {
+                        os[i] = e2 * (2.0 * sg * w[i] * wx + xs[i]);
+                    }
+                }
+            }
+            r0 += dim;
+        }
+    }
+
+    /// Solves the full system `[P Aₑᵀ Gᵀ; Aₑ 0 0; G 0 −W⁻²] (x, xₑ, x_y) = (b₁, b₂, b₃)` for the
+    /// right-hand side in `rhs` (first `n + mₑ`) and `b3`, once through the reduced factorization:
+    /// the solution goes to `sol` and `ysol`.
+    fn solve_full_once(&mut self, rows: &Rows, cones: &Cones) {
+        let me = cones.eq;
+        let mc = self.s.len();
+        // Reduced rhs: b₁ + GᵀW² b₃.
+        let mut t1 = std::mem::take(&mut self.t1);
+        self.apply_w(cones, &self.b3, &mut t1, Scale::W2);
+        self.sol.copy_from_slice(&self.rhs);
+        for (r, &t) in t1.iter().enumerate().take(mc) {
+            let (cols, vals) = rows.row(me + r);
+            for (&j, &v) in cols.iter().zip(vals) {
+                self.sol[j] += v * t;
+            }
+        }
+        self.env.solve(&mut self.sol, &mut self.work);
+        // x_y = W²(G x − b₃).
+        for r in 0..mc {
+            let (cols, vals) = rows.row(me + r);
+            let gx: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.sol[j]).sum();
+            t1[r] = gx - self.b3[r];
+        }
+        let mut ysol = std::mem::take(&mut self.ysol);
+        self.apply_w(cones, &t1, &mut ysol, Scale::W2);
+        self.ysol = ysol;
+        self.t1 = t1;
+    }
+
+    /// Solves the full system with iterative refinement; the solution goes to `dz`, `dye`, `dy`.
+    fn solve_full(&mut self, rows: &Rows, cones: &Cones) {
+        let n = self.z.len();
+        let me = cones.eq;
+        let mc = self.s.len();
+        // Keep the right-hand side.
+        self.rhs0.copy_from_slice(&self.rhs);
+        self.b30.copy_from_slice(&self.b3);
+        self.solve_full_once(rows, cones);
+        self.dz.copy_from_slice(&self.sol[..n]);
+        self.dye.copy_from_slice(&self.sol[n..]);
+        self.dy.copy_from_slice(&self.ysol);
+        let scale = self
+            .rhs0
+            .iter()
+            .chain(&self.b30)
+            .fold(0.0_f64, |a, v| a.max(v.abs()));
+        let mut previous = f64::INFINITY;
+        for _ in 0..=REFINE_STEPS {
+            // Residuals of the full system into rhs and b3.
+            for j in 0..n {
+                self.rhs[j] = self.rhs0[j] - self.p[j] * self.dz[j];
+            }
+            for r in 0..me {
+                let (cols, vals) = rows.row(r);
+                let mut az = 0.0;
+                for (&j, &v) in cols.iter().zip(vals) {
+                    az += v * self.dz[j];
+                    self.rhs[j] -= v * self.dye[r];
+                }
+                self.rhs[n + r] = self.rhs0[n + r] - az;
+            }
+            let mut t2 = std::mem::take(&mut self.t2);
+            self.apply_w(cones, &self.dy, &mut t2, Scale::Inv2);
+            for r in 0..mc {
+                let (cols, vals) = rows.row(me + r);
+                let mut gz = 0.0;
+                for (&j, &v) in cols.iter().zip(vals) {
+                    gz += v * self.dz[j];
+                    self.rhs[j] -= v * self.dy[r];
+                }
+                self.b3[r] = self.b30[r] - (gz - t2[r]);
+            }
+            self.t2 = t2;
+            let err = self
+                .rhs
+                .iter()
+                .chain(&self.b3)
+                .fold(0.0_f64, |a, v| a.max(v.abs()));
+            if err > previous {
+                // The last correction made it worse: undo it.
+                for j in 0..n {
+                    self.dz[j] -= self.sol[j];
+                }
+                for r in 0..me {
+                    self.dye[r] -= self.sol[n + r];
+                }
+                for r in 0..mc {
+                    self.dy[r] -= self.ysol[r];
+                }
+                break;
+            }
+            if err <= REFINE_ABS + REFINE_REL * scale || err > previous / REFINE_RATIO {
+                break;
+            }
+            previous = err;
+            self.refinements += 1;
+            self.solve_full_once(rows, cones);
+            for j in 0..n {
+                self.dz[j] += self.sol[j];
+            }
+            for r in 0..me {
+                self.dye[r] += self.sol[n + r];
+            }
+            for r in 0..mc {
+                self.dy[r] += self.ysol[r];
+            }
+        }
+        self.rhs.copy_from_slice(&self.rhs0);
+    }
+
+    /// The direction for the complementarity right-hand side `v` (in `self.v`): `dz`, `dyₑ`, `ds`, `dy`.
+    fn direction(&mut self, rows: &Rows, cones: &Cones) {
+        let n = self.z.len();
+        let me = cones.eq;
+        let mc = self.s.len();
+        // b₁ = −r_d, b₂ = −r_e, b₃ = −r_p − W⁻¹v.
+        for j in 0..n {
+            self.rhs[j] = -self.rd[j];
+        }
+        for r in 0..me {
+            self.rhs[n + r] = -self.re[r];
+        }
+        let mut b3 = std::mem::take(&mut self.b3);
+        self.apply_w(cones, &self.v, &mut b3, Scale::Inv);
+        for (b, rp) in b3.iter_mut().zip(&self.rp) {
+            *b = -rp - *b;
+        }
+        self.b3 = b3;
+        self.solve_full(rows, cones);
+        // ds = −r_p − G dz.
+        for r in 0..mc {
+            let (cols, vals) = rows.row(me + r);
+            let gdz: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.dz[j]).sum();
+            self.ds[r] = -self.rp[r] - gdz;
+        }
+    }
+}
+
+impl Ipm {
+    /// The largest step `α` keeping `s + α ds` and `y + α dy` in the cones (capped at 1e30).
+    fn max_step(&self, cones: &Cones) -> f64 {
+        let ml = cones.nonneg;
+        let mut alpha = 1e30_f64;
+        for (x, dx) in [(&self.s, &self.ds), (&self.y, &self.dy)] {
+            for r in 0..ml {
+                if dx[r] < 0.0 {
+                    alpha = alpha.min(-x[r] / dx[r]);
+                }
+            }
+            let mut r0 = ml;
+            for &dim in &cones.socs {
+                alpha = alpha.min(soc_step(&x[r0..r0 + dim], &dx[r0..r0 + dim]));
+                r0 += dim;
+            }
+        }
+        alpha
+    }
+
+    /// `t1 = W ds`, `t2 = W⁻¹ dy` (the scaled affine steps).
+    fn scaled_steps(&mut self, cones: &Cones) {
+        let ml = cones.nonneg;
+        for r in 0..ml {
+            self.t1[r] = self.w[r] * self.ds[r];
+            self.t2[r] = self.dy[r] / self.w[r];
+        }
+        let mut r0 = ml;
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            let eta = self.soc[c].eta;
+            let w = &self.w[r0..r0 + dim];
+            soc_w(
+                eta,
+                w,
+                &self.ds[r0..r0 + dim],
+                &mut self.t1[r0..r0 + dim],
+                false,
+            );
+            soc_w(
+                eta,
+                w,
+                &self.dy[r0..r0 + dim],
+                &mut self.t2[r0..r0 + dim],
+                true,
+            );
+            r0 += dim;
+        }
+    }
+
+    /// `v = −λ + λ \ (σμ e − t1 ∘ t2)`.
+    fn corrector_rhs(&mut self, cones: &Cones, sigma_mu: f64) {
+        let ml = cones.nonneg;
+        for r in 0..ml {
+            let lam = self.lam[r];
+            self.v[r] = -lam + (sigma_mu - self.t1[r] * self.t2[r]) / lam;
+        }
+        let mut r0 = ml;
+        for &dim in &cones.socs {
+            let (a, b) = (&self.t1[r0..r0 + dim], &self.t2[r0..r0 + dim]);
+            let lam = &self.lam[r0..r0 + dim];
+            let v = &mut self.v[r0..r0 + dim];
+            // r = σμ e − a ∘ b.
+            v[0] = sigma_mu - a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+            for i in 1..dim {
+                v[i] = -(a[0] * b[i] + b[0] * a[i]);
+            }
+            // λ \ r, then − λ.
+            let l1: f64 = lam[1..].iter().map(|x| x * x).sum();
+            let det = lam[0] * lam[0] - l1;
+            let l1r1: f64 = lam[1..].iter().zip(&v[1..]).map(|(x, y)| x * y).sum();
+            let v0 = (lam[0] * v[0] - l1r1) / det;
+            for i in 1..dim {
+                v[i] = (v[i] - v0 * lam[i]) / lam[0] - lam[i];
+            }
+            v[0] = v0 - lam[0];
+            r0 += dim;
+        }
+    }
+}
+
+/// The largest `α ≥ 0` with `x + α dx` in the second-order cone (`x` interior; 1e30 if unbounded).
+fn soc_step(x: &[f64], dx: &[f64]) -> f64 {
+    let j = |a: &[f64], b: &[f64]| {
+        a[0] * b[0] - a[1..].iter().zip(&b[1..]).map(|(u, v)| u * v).sum::<f64>()
+    };
+    let a = j(dx, dx);
+    let b = 2.0 * j(x, dx);
+    let c = j(x, x).max(0.0);
+    // Smallest positive root of a α² + b α + c (c > 0).
+    let mut alpha = 1e30_f64;
+    if a.abs() <= 1e-300 {
+        if b < 0.0 {
+            alpha = -c / b;
+        }
+    } else {
+        let disc = b * b - 4.0 * a * c;
+        if disc >= 0.0 {
+            let sq = disc.sqrt();
+            let qq = -0.5 * (b + b.signum() * sq);
+            for r in [qq / a, if qq != 0.0 { c / qq } else { f64::INFINITY }] {
+                if r > 0.0 && r < alpha {
+                    alpha = r;
+                }
+            }
+        }
+    }
+    // Also the half-cone: x₀ + α dx₀ ≥ 0.
+    if dx[0] < 0.0 {
+        alpha = alpha.min(-x[0] / dx[0]);
+    }
+    alpha
+}
+
+/// `out = W x` for one SOC with `W = η [w₀ w₁ᵀ; w₁ I + w₁w₁ᵀ/(1 + w₀)]` (or `W⁻¹` when `inverse`).
+fn soc_w(eta: f64, w: &[f64], x: &[f64], out: &mut [f64], inverse: bool) {
+    let (sgn, scale) = if inverse {
+        (-1.0, 1.0 / eta)
+    } else {
+        (1.0, eta)
+    };
+    let dim = w.len();
+    let d: f64 = (1..dim).map(|i| w[i] * x[i]).sum::<f64>() * sgn;
+    out[0] = scale * (w[0] * x[0] + d);
+    let c = x[0] + d / (1.0 + w[0]);
+    for i in 1..dim {
+        out[i] = scale * (x[i] + sgn * w[i] * c);
+    }
+}
+
+/// `√(x₀² − ‖x₁‖²)`, or 0 outside the cone's interior.
+fn jnorm(x: &[f64]) -> f64 {
+    let t: f64 = x[1..].iter().map(|v| v * v).sum::<f64>().sqrt();
+    if x[0] <= t {
+        return 0.0;
+    }
+    ((x[0] - t) * (x[0] + t)).sqrt()
+}
+
+/// Shifts `x` into the interior of the cone rows: `x + (1 + α) e` when its least eigenvalue is
+/// `−α ≥ 0`... (CVXOPT's rule, per cone).
+fn shift_into_cone(x: &mut [f64], cones: &Cones) {
+    let ml = cones.nonneg;
+    let mut alpha = f64::NEG_INFINITY;
+    for &v in &x[..ml] {
+        alpha = alpha.max(-v);
+    }
+    let mut r0 = ml;
+    for &dim in &cones.socs {
+        let t: f64 = x[r0 + 1..r0 + dim]
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt();
+        alpha = alpha.max(t - x[r0]);
+        r0 += dim;
+    }
+    if alpha >= -1e-8 {
+        let shift = 1.0 + alpha.max(0.0);
+        for v in &mut x[..ml] {
+            *v += shift;
+        }
+        let mut r0 = ml;
+        for &dim in &cones.socs {
+            x[r0] += shift;
+            r0 += dim;
+        }
+    }
+}

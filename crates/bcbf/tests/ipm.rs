@@ -1,0 +1,340 @@
+//! The structured interior-point solver (`backup::conic::ipm`) against Clarabel on the same convex
+//! programs: random programs of the MPC's class (box rows, banded equalities, inequalities, rotated
+//! cones for balls; feasible and infeasible), every convex subproblem of the shipped scenarios'
+//! closed loops, and the paper's closed loop run with either solver. The figures printed here are
+//! those quoted in BENCHMARKS.md.
+
+use bcbf::backup::conic::{
+    quiet_settings, record_programs, with_solver, Affine, ConicProgram, ConicSolution, ConicSolver,
+};
+use bcbf::dynamics::Plant;
+use bcbf::filter::SafetyFilter;
+use bcbf::monitor;
+use bcbf::scenario::Scenario;
+use bcbf::sim::simulate;
+use clarabel::solver::{DefaultSettings, SolverStatus};
+use std::path::Path;
+
+struct Rng(u64);
+
+impl Rng {
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        lo + (hi - lo) * (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Clarabel at tight tolerances.
+fn tight() -> DefaultSettings<f64> {
+    DefaultSettings {
+        tol_gap_abs: 1e-10,
+        tol_gap_rel: 1e-10,
+        tol_feas: 1e-10,
+        max_iter: 200,
+        ..quiet_settings()
+    }
+}
+
+/// Tolerances for the structured solver in the comparisons.
+fn ipm_tight() -> DefaultSettings<f64> {
+    DefaultSettings {
+        tol_gap_abs: 1e-10,
+        tol_gap_rel: 1e-10,
+        tol_feas: 1e-10,
+        max_iter: 200,
+        ..quiet_settings()
+    }
+}
+
+fn objective(prog: &ConicProgram, z: &[f64]) -> f64 {
+    prog.objective(z)
+}
+
+/// How the two solvers compared on one program.
+enum Comparison {
+    /// The structured solver could not decide (`ConicProgram::solve` then hands it to Clarabel).
+    Undecided,
+    /// Both found it infeasible.
+    Infeasible,
+    /// Clarabel reached only reduced accuracy (`AlmostSolved`): how much our objective is above
+    /// Clarabel's (relative; negative when below) and our largest constraint violation.
+    Inexact(f64, f64),
+    /// Both solved it: the largest difference of the solutions relative to the solution's scale
+    /// (max(1, ‖z‖∞)), and the difference of the objectives relative to max(1, |objective|).
+    Solved(f64, f64),
+}
+
+/// Compares the two solvers on `prog`; panics when both decide and disagree on the status.
+fn compare(prog: &ConicProgram, label: &str) -> Comparison {
+    let mut a = prog.snapshot();
+    let mut b = prog.snapshot();
+    let Some(ours) = a.solve_ipm(&ipm_tight()) else {
+        return Comparison::Undecided;
+    };
+    let theirs: ConicSolution = b.solve_clarabel(tight());
+    let solved = |s: SolverStatus| matches!(s, SolverStatus::Solved | SolverStatus::AlmostSolved);
+    assert_eq!(
+        solved(ours.status),
+        solved(theirs.status),
+        "{label}: {:?} vs {:?}",
+        ours.status,
+        theirs.status
+    );
+    if !solved(ours.status) {
+        return Comparison::Infeasible;
+    }
+    let scale = theirs.z.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
+    let dz = ours
+        .z
+        .iter()
+        .zip(&theirs.z)
+        .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()))
+        / scale;
+    let (fo, ft) = (objective(prog, &ours.z), objective(prog, &theirs.z));
+    if theirs.status == SolverStatus::AlmostSolved {
+        return Comparison::Inexact((fo - ft) / ft.abs().max(1.0), prog.violation(&ours.z));
+    }
+    let dobj = (fo - ft).abs() / ft.abs().max(1.0);
+    Comparison::Solved(dz, dobj)
+}
+
+/// Tallies of a set of comparisons.
+#[derive(Default, Debug)]
+struct Tally {
+    solved: usize,
+    infeasible: usize,
+    undecided: usize,
+    worst_z: f64,
+    worst_obj: f64,
+    /// Programs where Clarabel reached only reduced accuracy, the most our objective was above
+    /// its (relative), the least (most negative: ours lower), and our worst violation there.
+    inexact: usize,
+    inexact_above: f64,
+    inexact_below: f64,
+    inexact_violation: f64,
+}
+
+impl Tally {
+    fn add(&mut self, c: Comparison) {
+        match c {
+            Comparison::Undecided => self.undecided += 1,
+            Comparison::Infeasible => self.infeasible += 1,
+            Comparison::Inexact(above, violation) => {
+                self.inexact += 1;
+                self.inexact_above = self.inexact_above.max(above);
+                self.inexact_below = self.inexact_below.min(above);
+                self.inexact_violation = self.inexact_violation.max(violation);
+            }
+            Comparison::Solved(dz, dobj) => {
+                self.solved += 1;
+                self.worst_z = self.worst_z.max(dz);
+                self.worst_obj = self.worst_obj.max(dobj);
+            }
+        }
+    }
+}
+
+/// A random program over `n` variables with box rows on every variable, banded equalities, random
+/// inequalities and a few balls as rotated cones; `tight_box` makes infeasibility likely.
+fn random_program(prog: &mut ConicProgram, rng: &mut Rng) {
+    let n = 4 + (rng.uniform(0.0, 12.0) as usize);
+    prog.reset(n, 1);
+    let term = |i: usize, c: f64| Affine {
+        terms: vec![(i, c)],
+        constant: 0.0,
+    };
+    for i in 0..n {
+        prog.add_quadratic_cost(i, rng.uniform(1e-3, 2.0));
+        prog.add_linear_cost(i, rng.uniform(-3.0, 3.0));
+        let mut lo = term(i, 1.0);
+        lo.constant = rng.uniform(0.5, 4.0);
+        prog.non_negative(lo);
+        let mut hi = term(i, -1.0);
+        hi.constant = rng.uniform(0.5, 4.0);
+        prog.non_negative(hi);
+    }
+    let neq = rng.uniform(0.0, (n / 2) as f64) as usize;
+    for r in 0..neq {
+        let mut e = Affine::constant(rng.uniform(-2.0, 2.0));
+        for i in r..(r + 3).min(n) {
+            e.terms.push((i, rng.uniform(-1.5, 1.5)));
+        }
+        prog.equal_zero(e);
+    }
+    let nin = rng.uniform(0.0, n as f64) as usize;
+    for _ in 0..nin {
+        let mut e = Affine::constant(rng.uniform(-1.0, 2.0));
+        for _ in 0..3 {
+            let i = rng.uniform(0.0, n as f64) as usize;
+            e.terms.push((i.min(n - 1), rng.uniform(-1.0, 1.0)));
+        }
+        prog.non_negative(e);
+    }
+    let nball = rng.uniform(0.0, 3.0) as usize;
+    for _ in 0..nball {
+        // ‖z_i − c‖² ≤ w with w affine in other variables: (w + 1, 2(z − c), w − 1) ∈ SOC.
+        let i = rng.uniform(0.0, (n - 1) as f64) as usize;
+        let j = rng.uniform(0.0, n as f64) as usize;
+        let mut w = Affine::constant(rng.uniform(-0.5, 2.0));
+        w.terms.push((j.min(n - 1), rng.uniform(-0.5, 0.5)));
+        let mut top = w.clone();
+        top.constant += 1.0;
+        let mut bottom = w;
+        bottom.constant -= 1.0;
+        let mut rows = vec![top];
+        for k in i..(i + 2).min(n) {
+            let mut d = term(k, 2.0);
+            d.constant = -2.0 * rng.uniform(-1.0, 1.0);
+            rows.push(d);
+        }
+        rows.push(bottom);
+        prog.second_order_cone(rows);
+    }
+}
+
+/// 2,000 random programs: the structured solver decides nearly all of them, with Clarabel's status
+/// on every one it decides; through `ConicProgram::solve` (Clarabel for the undecided) the statuses
+/// agree on all. Measured: 1,229 solved, 771 infeasible; the solutions agree to a few 1e-6 relative
+/// (the minimizer is determined only to √(gap / curvature) by either solver's stopping test) and
+/// the objectives to 1e-10.
+#[test]
+fn random_programs_agree_with_clarabel() {
+    let mut rng = Rng(11);
+    let mut prog = ConicProgram::default();
+    prog.set_solver(ConicSolver::Ipm);
+    let mut tally = Tally::default();
+    for case in 0..2000 {
+        random_program(&mut prog, &mut rng);
+        let label = format!("random case {case}");
+        tally.add(compare(&prog, &label));
+        // Through `solve`, with the hand-over, the status always matches Clarabel's.
+        let mut a = prog.snapshot();
+        a.set_solver(ConicSolver::Ipm);
+        let mut b = prog.snapshot();
+        let (x, y) = (a.solve(ipm_tight()), b.solve_clarabel(tight()));
+        assert_eq!(x.is_solved(), y.is_solved(), "{label}");
+    }
+    println!("random programs: {tally:?}");
+    assert!(tally.solved > 1000 && tally.infeasible > 500, "{tally:?}");
+    assert!(tally.undecided <= 20, "{tally:?}");
+    assert!(
+        tally.worst_z <= 1e-5 && tally.worst_obj <= 1e-8,
+        "{tally:?}"
+    );
+}
+
+fn scenario_programs(file: &str) -> Vec<ConicProgram> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../scenarios")
+        .join(file);
+    let text = std::fs::read_to_string(&path).unwrap();
+    let scenario = Scenario::from_toml::<&str>(&text, file, &[]).unwrap();
+    let plant: &dyn Plant = scenario.plant.as_ref();
+    let mut filter = SafetyFilter::new(
+        plant,
+        scenario.task.clone(),
+        scenario.settings.clone(),
+        scenario.bounds.clone(),
+    )
+    .unwrap();
+    let (_, programs) = record_programs(|| {
+        simulate(
+            plant,
+            &mut filter,
+            &scenario.reference,
+            &scenario.initial_state,
+            scenario.duration,
+        )
+        .unwrap()
+    });
+    programs
+}
+
+/// Every convex subproblem of every shipped scenario's closed loop: same status whenever the
+/// structured solver decides, objectives within 1e-6 relative (measured in the printout).
+#[test]
+fn scenario_subproblems_agree_with_clarabel() {
+    for file in [
+        "paper.toml",
+        "three_obstacles.toml",
+        "unicycle.toml",
+        "dynamic_unicycle.toml",
+        "double_integrator_3d.toml",
+    ] {
+        let programs = scenario_programs(file);
+        let mut tally = Tally::default();
+        for (k, prog) in programs.iter().enumerate() {
+            tally.add(compare(prog, &format!("{file} program {k}")));
+        }
+        println!("{file}: {} programs, {tally:?}", programs.len());
+        assert!(tally.undecided * 10 <= programs.len(), "{file}: {tally:?}");
+        assert!(
+            tally.worst_obj <= 2e-7 && tally.worst_z <= 1e-2,
+            "{file}: {tally:?}"
+        );
+        // Where Clarabel stopped early, ours is feasible and no worse.
+        assert!(
+            tally.inexact_above <= 1e-7 && tally.inexact_violation <= 1e-9,
+            "{file}: {tally:?}"
+        );
+    }
+}
+
+/// The closed loop of a shipped scenario under one solver: the monitor's verdict and the applied
+/// inputs.
+fn closed_loop(file: &str, solver: ConicSolver) -> (bcbf::monitor::Verdict, Vec<f64>) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../scenarios")
+        .join(file);
+    let text = std::fs::read_to_string(&path).unwrap();
+    let scenario = Scenario::from_toml::<&str>(&text, file, &[]).unwrap();
+    let plant: &dyn Plant = scenario.plant.as_ref();
+    let mut filter = SafetyFilter::new(
+        plant,
+        scenario.task.clone(),
+        scenario.settings.clone(),
+        scenario.bounds.clone(),
+    )
+    .unwrap();
+    let run = with_solver(solver, || {
+        simulate(
+            plant,
+            &mut filter,
+            &scenario.reference,
+            &scenario.initial_state,
+            scenario.duration,
+        )
+        .unwrap()
+    });
+    let verdict = monitor::evaluate(&scenario.task, &run.sample_times, &run.samples).unwrap();
+    (verdict, run.samples)
+}
+
+/// The paper's closed loop under either solver: the monitor's verdict and reach times are the
+/// same, robustness and states agree to solver accuracy.
+#[test]
+fn paper_closed_loop_is_unchanged() {
+    let (a, xa) = closed_loop("paper.toml", ConicSolver::Clarabel);
+    let (b, xb) = closed_loop("paper.toml", ConicSolver::Ipm);
+    let dx = xa
+        .iter()
+        .zip(&xb)
+        .fold(0.0_f64, |m, (p, q)| m.max((p - q).abs()));
+    println!("clarabel {a:?}\nipm {b:?}\nlargest state difference {dx:e}");
+    assert_eq!(a.satisfied, b.satisfied);
+    // Measured: robustness 0.148307 under both, differing by 1.7e-6; states by 3.6e-6. Both
+    // solvers stop at 1e-8 gaps, so neither plan is exact to better than that allows.
+    assert!((a.robustness - b.robustness).abs() <= 1e-5);
+    assert!(dx <= 1e-4);
+    for (p, q) in a.parts.iter().zip(&b.parts) {
+        assert!((p.robustness - q.robustness).abs() <= 1e-5);
+        match (p.reach_time, q.reach_time) {
+            (Some(s), Some(t)) => assert!((s - t).abs() <= 1e-6),
+            (s, t) => assert_eq!(s, t),
+        }
+    }
+}
