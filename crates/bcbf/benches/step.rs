@@ -8,8 +8,12 @@
 //! control step, so the figures are per step, averaged over the replayed window (cold starts
 //! included where the window has them). At the end of the window the filter is rebuilt, untimed.
 //!
+//! `paper/step_ipm` replays the same steps with the MPC's convex subproblems solved by the
+//! structured interior-point solver (`ConicSolver::Ipm`) instead of Clarabel.
+//!
 //! Run with `cargo bench -p bcbf --bench step`; see BENCHMARKS.md for the figures.
 
+use bcbf::backup::conic::{with_solver, ConicSolver};
 use bcbf::backup::{BackupPlan, MpcBackup, Schedule};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
@@ -210,6 +214,10 @@ fn paper(c: &mut Criterion) {
     let case = Case::paper(Settings::defaults(2), 0, 0, 600);
     c.bench_function("paper/step", |b| {
         b.iter_custom(|iters| case.time_steps(iters))
+    });
+    // The same replay with the MPC's convex subproblems on the structured interior-point solver.
+    c.bench_function("paper/step_ipm", |b| {
+        b.iter_custom(|iters| with_solver(ConicSolver::Ipm, || case.time_steps(iters)))
     });
     bench_backup(c, &case);
     bench_sensitivity(c, &case);

@@ -5,7 +5,8 @@
 //! those quoted in BENCHMARKS.md.
 
 use bcbf::backup::conic::{
-    quiet_settings, record_programs, with_solver, Affine, ConicProgram, ConicSolution, ConicSolver,
+    quiet_settings, record_programs, with_solver, with_tolerance, Affine, ConicProgram,
+    ConicSolution, ConicSolver,
 };
 use bcbf::dynamics::Plant;
 use bcbf::filter::SafetyFilter;
@@ -286,7 +287,11 @@ fn scenario_subproblems_agree_with_clarabel() {
 
 /// The closed loop of a shipped scenario under one solver: the monitor's verdict and the applied
 /// inputs.
-fn closed_loop(file: &str, solver: ConicSolver) -> (bcbf::monitor::Verdict, Vec<f64>) {
+fn closed_loop(
+    file: &str,
+    solver: ConicSolver,
+    tol: Option<f64>,
+) -> (bcbf::monitor::Verdict, Vec<f64>) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../scenarios")
         .join(file);
@@ -300,38 +305,55 @@ fn closed_loop(file: &str, solver: ConicSolver) -> (bcbf::monitor::Verdict, Vec<
         scenario.bounds.clone(),
     )
     .unwrap();
-    let run = with_solver(solver, || {
-        simulate(
-            plant,
-            &mut filter,
-            &scenario.reference,
-            &scenario.initial_state,
-            scenario.duration,
-        )
-        .unwrap()
-    });
+    let mut sim = || {
+        with_solver(solver, || {
+            simulate(
+                plant,
+                &mut filter,
+                &scenario.reference,
+                &scenario.initial_state,
+                scenario.duration,
+            )
+            .unwrap()
+        })
+    };
+    let run = match tol {
+        Some(tol) => with_tolerance(tol, sim),
+        None => sim(),
+    };
     let verdict = monitor::evaluate(&scenario.task, &run.sample_times, &run.samples).unwrap();
     (verdict, run.samples)
 }
 
-/// The paper's closed loop under either solver: the monitor's verdict and reach times are the
-/// same, robustness and states agree to solver accuracy.
+/// The paper's closed loop under either solver, both at the MPC's tolerances (1e-8) and both at
+/// 1e-10: the monitor's verdict and reach times are the same; robustness and states agree to the
+/// solvers' accuracy. Measured: at 1e-8, robustness 0.1483071 (Clarabel) and 0.1483054 (ours),
+/// differing by 1.7e-6, states by 3.6e-6; at 1e-10, 0.1483062 and 0.1483060, differing by 1.8e-7,
+/// states by 3.8e-7. (Clarabel alone moves by 8.9e-7 from 1e-8 to 1e-10.)
 #[test]
 fn paper_closed_loop_is_unchanged() {
-    let (a, xa) = closed_loop("paper.toml", ConicSolver::Clarabel);
-    let (b, xb) = closed_loop("paper.toml", ConicSolver::Ipm);
+    for (tol, bound) in [(None, 1e-5), (Some(1e-10), 1e-6)] {
+        check_closed_loop(tol, bound);
+    }
+}
+
+fn check_closed_loop(tol: Option<f64>, bound: f64) {
+    let (a, xa) = closed_loop("paper.toml", ConicSolver::Clarabel, tol);
+    let (b, xb) = closed_loop("paper.toml", ConicSolver::Ipm, tol);
     let dx = xa
         .iter()
         .zip(&xb)
         .fold(0.0_f64, |m, (p, q)| m.max((p - q).abs()));
-    println!("clarabel {a:?}\nipm {b:?}\nlargest state difference {dx:e}");
+    println!(
+        "tolerance {tol:?}: robustness {} (clarabel) vs {} (ipm), largest state difference {dx:e}",
+        a.robustness, b.robustness
+    );
     assert_eq!(a.satisfied, b.satisfied);
-    // Measured: robustness 0.148307 under both, differing by 1.7e-6; states by 3.6e-6. Both
-    // solvers stop at 1e-8 gaps, so neither plan is exact to better than that allows.
-    assert!((a.robustness - b.robustness).abs() <= 1e-5);
-    assert!(dx <= 1e-4);
+    assert!((a.robustness - b.robustness).abs() <= bound);
+    assert!(dx <= 10.0 * bound);
     for (p, q) in a.parts.iter().zip(&b.parts) {
-        assert!((p.robustness - q.robustness).abs() <= 1e-5);
+        assert_eq!(p.satisfied, q.satisfied);
+        assert!((p.robustness - q.robustness).abs() <= bound);
         match (p.reach_time, q.reach_time) {
             (Some(s), Some(t)) => assert!((s - t).abs() <= 1e-6),
             (s, t) => assert_eq!(s, t),

@@ -525,7 +525,12 @@ impl ConicProgram {
 
     /// Solves with the chosen solver (the tolerances and iteration limit of `settings` apply to
     /// both). Never panics on infeasibility: the status says what happened.
-    pub fn solve(&mut self, settings: DefaultSettings<f64>) -> ConicSolution {
+    pub fn solve(&mut self, mut settings: DefaultSettings<f64>) -> ConicSolution {
+        if let Some(tol) = TOLERANCE.with(|t| t.get()) {
+            settings.tol_gap_abs = tol;
+            settings.tol_gap_rel = tol;
+            settings.tol_feas = tol;
+        }
         RECORDING.with(|r| {
             if let Some(list) = r.borrow_mut().as_mut() {
                 list.push(self.snapshot());
@@ -639,6 +644,7 @@ thread_local! {
     static RECORDING: std::cell::RefCell<Option<Vec<ConicProgram>>> =
         const { std::cell::RefCell::new(None) };
     static FORCED: std::cell::Cell<Option<ConicSolver>> = const { std::cell::Cell::new(None) };
+    static TOLERANCE: std::cell::Cell<Option<f64>> = const { std::cell::Cell::new(None) };
 }
 
 /// Runs `f` and returns, with its result, a [`ConicProgram::snapshot`] of every program solved on
@@ -656,6 +662,15 @@ pub fn with_solver<R>(solver: ConicSolver, f: impl FnOnce() -> R) -> R {
     let previous = FORCED.with(|c| c.replace(Some(solver)));
     let out = f();
     FORCED.with(|c| c.set(previous));
+    out
+}
+
+/// Runs `f` with every [`ConicProgram::solve`] on this thread stopping at feasibility and gap
+/// tolerances `tol` instead of the caller's (for comparing solvers at matched tight tolerances).
+pub fn with_tolerance<R>(tol: f64, f: impl FnOnce() -> R) -> R {
+    let previous = TOLERANCE.with(|c| c.replace(Some(tol)));
+    let out = f();
+    TOLERANCE.with(|c| c.set(previous));
     out
 }
 
