@@ -272,6 +272,26 @@ fn scenario_subproblems_agree_with_clarabel() {
             tally.add(compare(prog, &format!("{file} program {k}")));
         }
         println!("{file}: {} programs, {tally:?}", programs.len());
+        // At the MPC's own tolerances: how many the structured solver hands to Clarabel, and the
+        // mean iterations of each.
+        let (mut handed, mut ours, mut theirs) = (0, 0, 0);
+        for prog in &programs {
+            match prog.snapshot().solve_ipm(&quiet_settings()) {
+                Some(sol) => ours += sol.iterations,
+                None => handed += 1,
+            }
+            theirs += prog.snapshot().solve_clarabel(quiet_settings()).iterations;
+        }
+        let n = programs.len() as f64;
+        println!(
+            "{file} at 1e-8: {handed} handed over; mean iterations {:.1} (ours, decided) vs {:.1}",
+            ours as f64 / (n - handed as f64),
+            theirs as f64 / n
+        );
+        assert!(
+            handed * 20 <= programs.len(),
+            "{file}: {handed} handed over"
+        );
         assert!(tally.undecided * 10 <= programs.len(), "{file}: {tally:?}");
         assert!(
             tally.worst_obj <= 2e-7 && tally.worst_z <= 1e-2,
