@@ -199,9 +199,9 @@ fn random_program(prog: &mut ConicProgram, rng: &mut Rng) {
 
 /// 2,000 random programs: the structured solver decides nearly all of them, with Clarabel's status
 /// on every one it decides; through `ConicProgram::solve` (Clarabel for the undecided) the statuses
-/// agree on all. Measured: 1,229 solved, 771 infeasible; the solutions agree to a few 1e-6 relative
-/// (the minimizer is determined only to √(gap / curvature) by either solver's stopping test) and
-/// the objectives to 1e-10.
+/// agree on all. Measured: 1,228 solved, 771 infeasible, 1 undecided; the solutions agree to
+/// 7.5e-6 relative (the minimizer is determined only to √(gap / curvature) by either solver's
+/// stopping test) and the objectives to 8.2e-11.
 #[test]
 fn random_programs_agree_with_clarabel() {
     let mut rng = Rng(11);
