@@ -571,7 +571,6 @@ impl ConicProgram {
             tol_feas: settings.tol_feas,
             tol_gap_abs: settings.tol_gap_abs,
             tol_gap_rel: settings.tol_gap_rel,
-            tol_infeas: settings.tol_infeas_rel,
             tol_infeas_abs: settings.tol_infeas_abs,
         };
         let result = w

@@ -14,14 +14,18 @@
 //! pattern is that of the program's stages: the dynamics rows couple neighbouring stages only, and so
 //! do the cone rows. The unknowns are ordered once per structure by reverse Cuthill–McKee, which
 //! recovers the stage band whatever the variables' numbering, and the system is factored as `LDLᵀ` in
-//! envelope (profile) storage, where the fill stays inside the band; a small static regularization
-//! is removed by iterative refinement against the exact system. After the first solve of a given
+//! envelope (profile) storage, where the fill stays inside the band. A small static regularization
+//! is removed by iterative refinement on the *full* system `[P Aₑᵀ Gᵀ; Aₑ 0 0; G 0 −W⁻²]`, with
+//! the reduced factor as its solver: refining the reduced system alone leaves the error of `dz` to
+//! be multiplied by `W²` (up to 1e12 near the solution) in `dy`. After the first solve of a given
 //! structure nothing is allocated.
 //!
 //! Termination follows Clarabel's criteria (feasibility residuals relative to the data and iterate
-//! sizes, absolute or relative duality gap); primal infeasibility is reported when the dual iterate
-//! is a Farkas certificate to `tol_infeas` (`Aᵀy ≈ 0`, `bᵀy < 0`, `y ∈ K*`). Anything else
-//! (dual infeasibility, stalls, the iteration limit) is reported as not solved, and the caller decides.
+//! sizes, absolute or relative duality gap). Primal infeasibility is reported on a scale-free Farkas
+//! certificate: `bᵀy < −ε_abs` and `‖Aᵀy‖₂ ≤ 1e-6 · (−bᵀy)` with `y` in the dual cone, so that no
+//! point with `‖z‖₂ < 1e6` is feasible. Anything else (dual infeasibility, stalls, the iteration
+//! limit) is reported as not solved, and the caller decides (`ConicProgram::solve` hands such a
+//! program to Clarabel).
 
 // The kernels index several arrays of one length in lock-step; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
@@ -50,9 +54,7 @@ pub struct IpmSettings {
     pub tol_gap_abs: f64,
     /// Relative duality-gap tolerance.
     pub tol_gap_rel: f64,
-    /// Relative tolerance of the infeasibility certificates.
-    pub tol_infeas: f64,
-    /// Absolute tolerance of the infeasibility certificates.
+    /// Absolute tolerance of the infeasibility certificate (`bᵀy < −tol_infeas_abs`).
     pub tol_infeas_abs: f64,
 }
 
@@ -63,7 +65,6 @@ impl Default for IpmSettings {
             tol_feas: 1e-8,
             tol_gap_abs: 1e-8,
             tol_gap_rel: 1e-8,
-            tol_infeas: 1e-8,
             tol_infeas_abs: 1e-8,
         }
     }
@@ -1190,8 +1191,8 @@ fn jnorm(x: &[f64]) -> f64 {
     ((x[0] - t) * (x[0] + t)).sqrt()
 }
 
-/// Shifts `x` into the interior of the cone rows: `x + (1 + α) e` when its least eigenvalue is
-/// `−α ≥ 0`... (CVXOPT's rule, per cone).
+/// Shifts `x` into the interior of the cones: with `α` the largest over the cones of minus the
+/// least eigenvalue, `x + (1 + α) e` when `α ≥ −1e-8` (CVXOPT's rule for its starting point).
 fn shift_into_cone(x: &mut [f64], cones: &Cones) {
     let ml = cones.nonneg;
     let mut alpha = f64::NEG_INFINITY;
@@ -1218,5 +1219,61 @@ fn shift_into_cone(x: &mut [f64], cones: &Cones) {
             x[r0] += shift;
             r0 += dim;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn interior(seed: f64) -> [f64; 4] {
+        let x = [0.3 * seed, -0.7, 0.2 + seed];
+        let t = x.iter().map(|v| v * v).sum::<f64>().sqrt() + 0.5;
+        [t, x[0], x[1], x[2]]
+    }
+
+    /// The Nesterov–Todd scaling of a second-order cone: `W² s = y`, `W⁻¹ W x = x`, and the
+    /// Jordan-product division used by the corrector.
+    #[test]
+    fn soc_scaling_maps_s_to_y() {
+        let (s, y) = (interior(0.4), interior(-1.3));
+        let mut ipm = Ipm::default();
+        let cones = Cones {
+            eq: 0,
+            nonneg: 0,
+            socs: vec![4],
+        };
+        ipm.s = s.to_vec();
+        ipm.y = y.to_vec();
+        ipm.w = vec![0.0; 4];
+        ipm.lam = vec![0.0; 4];
+        ipm.soc = vec![SocScale::default()];
+        assert!(ipm.scale(&cones));
+        let mut out = [0.0; 4];
+        ipm.apply_w(&cones, &s, &mut out, Scale::W2);
+        for (a, b) in out.iter().zip(&y) {
+            assert!((a - b).abs() < 1e-12, "{out:?} vs {y:?}");
+        }
+        let mut back = [0.0; 4];
+        ipm.apply_w(&cones, &out, &mut back, Scale::Inv2);
+        for (a, b) in back.iter().zip(&s) {
+            assert!((a - b).abs() < 1e-12);
+        }
+        // λ = W s = W⁻¹ y.
+        let mut winv_y = [0.0; 4];
+        ipm.apply_w(&cones, &y, &mut winv_y, Scale::Inv);
+        for (a, b) in winv_y.iter().zip(&ipm.lam) {
+            assert!((a - b).abs() < 1e-12);
+        }
+    }
+
+    /// The step to the cone's boundary.
+    #[test]
+    fn soc_step_reaches_the_boundary() {
+        let x = [2.0, 1.0, 0.0];
+        let dx = [-1.0, 0.0, 0.0];
+        assert!((soc_step(&x, &dx) - 1.0).abs() < 1e-14);
+        let dx = [1.0, 0.0, 0.0];
+        assert!(soc_step(&x, &dx) >= 1e29);
     }
 }
