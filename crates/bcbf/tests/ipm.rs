@@ -199,7 +199,7 @@ fn random_program(prog: &mut ConicProgram, rng: &mut Rng) {
 
 /// 2,000 random programs: the structured solver decides nearly all of them, with Clarabel's status
 /// on every one it decides; through `ConicProgram::solve` (Clarabel for the undecided) the statuses
-/// agree on all. Measured: 1,228 solved, 771 infeasible, 1 undecided; the solutions agree to
+/// agree on all. Measured: 1,229 solved, 771 infeasible, none undecided; the solutions agree to
 /// 7.5e-6 relative (the minimizer is determined only to √(gap / curvature) by either solver's
 /// stopping test) and the objectives to 8.2e-11.
 #[test]
@@ -347,9 +347,9 @@ fn closed_loop(
 
 /// The paper's closed loop under either solver, both at the MPC's tolerances (1e-8) and both at
 /// 1e-10: the monitor's verdict and reach times are the same; robustness and states agree to the
-/// solvers' accuracy. Measured: at 1e-8, robustness 0.1483071 (Clarabel) and 0.1483054 (ours),
-/// differing by 1.7e-6, states by 3.6e-6; at 1e-10, 0.1483062 and 0.1483060, differing by 1.8e-7,
-/// states by 3.8e-7. (Clarabel alone moves by 8.9e-7 from 1e-8 to 1e-10.)
+/// solvers' accuracy. Measured: at 1e-8, robustness 0.1483071 (Clarabel) and 0.1483056 (ours),
+/// differing by 1.45e-6, states by 3.0e-6; at 1e-10, 0.1483062 and 0.1483060, differing by 2.3e-7,
+/// states by 5.2e-7. (Clarabel alone moves by 8.9e-7 from 1e-8 to 1e-10.)
 #[test]
 fn paper_closed_loop_is_unchanged() {
     for (tol, bound) in [(None, 1e-5), (Some(1e-10), 1e-6)] {

@@ -640,7 +640,7 @@ impl Ipm {
             self.rhs[n + r] = rows.b[r];
         }
         self.b3.copy_from_slice(&rows.b[me..]);
-        self.solve_full(rows, cones);
+        self.solve_full(rows, cones, REFINE_STEPS);
         self.z.copy_from_slice(&self.dz);
         self.ye.copy_from_slice(&self.dye);
         for r in 0..mc {
@@ -734,7 +734,9 @@ impl Ipm {
             for r in 0..mc {
                 self.v[r] = -self.lam[r];
             }
-            self.direction(rows, cones);
+            // The predictor only sets σ and the second-order term of the corrector's right-hand
+            // side, so it is not refined; the corrector, the step taken, is.
+            self.direction(rows, cones, 0);
             let alpha_a = self.max_step(cones).min(1.0);
             let mut sy_a = 0.0;
             for r in 0..mc {
@@ -744,7 +746,7 @@ impl Ipm {
             // Corrector: λ ∘ v = −(λ∘λ + (W ds_a)∘(W⁻¹ dy_a) − σμ e).
             self.scaled_steps(cones);
             self.corrector_rhs(cones, sigma * mu);
-            self.direction(rows, cones);
+            self.direction(rows, cones, REFINE_STEPS);
             let alpha = (STEP_FRACTION * self.max_step(cones)).min(1.0);
             if alpha.is_nan() || alpha <= 0.0 || !alpha.is_finite() {
                 return self.fail(IpmStatus::NumericalError, iter);
@@ -945,7 +947,7 @@ impl Ipm {
     }
 
     /// Solves the full system with iterative refinement; the solution goes to `dz`, `dye`, `dy`.
-    fn solve_full(&mut self, rows: &Rows, cones: &Cones) {
+    fn solve_full(&mut self, rows: &Rows, cones: &Cones, max_refine: usize) {
         let n = self.z.len();
         let me = cones.eq;
         let mc = self.s.len();
@@ -962,7 +964,9 @@ impl Ipm {
             .chain(&self.b30)
             .fold(0.0_f64, |a, v| a.max(v.abs()));
         let mut previous = f64::INFINITY;
-        for _ in 0..=REFINE_STEPS {
+        // Each pass computes the residual and, unless it stops, one correction.
+        let passes = if max_refine == 0 { 0 } else { max_refine + 1 };
+        for _ in 0..passes {
             // Residuals of the full system into rhs and b3.
             for j in 0..n {
                 self.rhs[j] = self.rhs0[j] - self.p[j] * self.dz[j];
@@ -1026,7 +1030,7 @@ impl Ipm {
     }
 
     /// The direction for the complementarity right-hand side `v` (in `self.v`): `dz`, `dyₑ`, `ds`, `dy`.
-    fn direction(&mut self, rows: &Rows, cones: &Cones) {
+    fn direction(&mut self, rows: &Rows, cones: &Cones, max_refine: usize) {
         let n = self.z.len();
         let me = cones.eq;
         let mc = self.s.len();
@@ -1043,7 +1047,7 @@ impl Ipm {
             *b = -rp - *b;
         }
         self.b3 = b3;
-        self.solve_full(rows, cones);
+        self.solve_full(rows, cones, max_refine);
         // ds = −r_p − G dz.
         for r in 0..mc {
             let (cols, vals) = rows.row(me + r);
