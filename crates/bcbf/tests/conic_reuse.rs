@@ -5,7 +5,7 @@
 //! accuracy (measured worst 1.9e-5; asserted below 1e-4), the equilibration being that of the
 //! first set-up.
 
-use bcbf::backup::conic::{quiet_settings, Affine, ConicProgram};
+use bcbf::backup::conic::{quiet_settings, Affine, ConicProgram, ConicSolver};
 use clarabel::solver::DefaultSettings;
 
 struct Rng(u64);
@@ -84,13 +84,16 @@ fn reused_solver_matches_a_fresh_one_to_solver_accuracy() {
 
 fn compare(settings: DefaultSettings<f64>, tolerance: f64) {
     let mut rng = Rng(7);
+    // Clarabel's solver reuse is under test, so Clarabel is chosen explicitly.
     let mut reused = ConicProgram::default();
+    reused.set_solver(ConicSolver::Clarabel);
     let mut worst = 0.0_f64;
     for case in 0..200 {
         program(&mut reused, &mut rng);
         let seed = rng.0;
         reused.solve(settings.clone());
         let mut fresh = ConicProgram::default();
+        fresh.set_solver(ConicSolver::Clarabel);
         program(&mut fresh, &mut Rng(seed));
         // Same data, regenerated: `fresh` must equal what `reused` was given next.
         let mut again = Rng(seed);

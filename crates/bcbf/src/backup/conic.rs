@@ -169,11 +169,11 @@ pub struct ConicProgram {
 /// Which solver [`ConicProgram::solve`] uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ConicSolver {
-    /// The structured interior-point solver of [`ipm`]; a solve it cannot finish (iteration limit,
-    /// numerical failure) is handed to Clarabel.
-    Ipm,
-    /// Clarabel only (the default: see BENCHMARKS.md for why).
+    /// The structured interior-point solver of [`ipm`] (the default, BENCHMARKS.md); a solve it
+    /// cannot finish (iteration limit, numerical failure) is handed to Clarabel.
     #[default]
+    Ipm,
+    /// Clarabel only.
     Clarabel,
 }
 
@@ -673,11 +673,15 @@ pub fn with_tolerance<R>(tol: f64, f: impl FnOnce() -> R) -> R {
     out
 }
 
-/// Quiet Clarabel settings with tight tolerances.
+/// The MPC's solver settings (both solvers read them): quiet, gap and feasibility tolerances 1e-9
+/// (Clarabel's default 1e-8 left each solver ≈ 1e-6 from the converged closed loop; BENCHMARKS.md).
 pub fn quiet_settings() -> DefaultSettings<f64> {
     DefaultSettings {
         verbose: false,
         max_iter: 100,
+        tol_gap_abs: 1e-9,
+        tol_gap_rel: 1e-9,
+        tol_feas: 1e-9,
         ..DefaultSettings::default()
     }
 }
