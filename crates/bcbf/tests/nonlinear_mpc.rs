@@ -57,8 +57,8 @@ proptest! {
                 prop_assert!((a - b).abs() <= 1e-9, "plan is not the rollout of its inputs");
             }
             for stage in plan.inputs.chunks(2) {
-                for j in 0..2 {
-                    prop_assert!(stage[j] >= bounds.lower[j] - 1e-12 && stage[j] <= bounds.upper[j] + 1e-12);
+                for ((u, lo), hi) in stage.iter().zip(&bounds.lower).zip(&bounds.upper) {
+                    prop_assert!(*u >= lo - 1e-12 && *u <= hi + 1e-12);
                 }
             }
             if matches!(status, MpcStatus::Solved { .. } | MpcStatus::NotConverged { .. }) {
