@@ -573,16 +573,7 @@ impl Reference for ExpressionReference {
 pub fn reference_variables(plant: &dyn Plant) -> crate::lang::Variables {
     let mut names = plant.state_names().to_vec();
     names.push("t".into());
-    let pick = |idx: &[usize]| idx.iter().map(|&i| names[i].clone()).collect::<Vec<_>>();
-    let mut vars = crate::lang::Variables::states(&names);
-    let takes = |n: &str| !names.iter().any(|s| s == n);
-    if takes("p") {
-        vars = vars.with_vector("p", &pick(plant.position()));
-    }
-    if let (Some(v), true) = (plant.velocity(), takes("v")) {
-        vars = vars.with_vector("v", &pick(v));
-    }
-    vars
+    variables_over(&names, plant)
 }
 
 impl Reference for ReferenceInput {
@@ -1073,7 +1064,12 @@ fn task_from(file: &ScenarioFile, plant: &dyn Plant) -> Result<Task, (String, St
 /// The variables of the model for the task language: its state components, `p` for its position
 /// vector and `v` for its velocity vector where it has one.
 pub fn model_variables(plant: &dyn Plant) -> crate::lang::Variables {
-    let names = plant.state_names();
+    variables_over(plant.state_names(), plant)
+}
+
+/// Variables named `names` (the plant's states first), with `p` and `v` over the plant's position
+/// and velocity components unless a variable already has that name.
+fn variables_over(names: &[String], plant: &dyn Plant) -> crate::lang::Variables {
     let pick = |idx: &[usize]| idx.iter().map(|&i| names[i].clone()).collect::<Vec<_>>();
     let mut vars = crate::lang::Variables::states(names);
     let takes = |n: &str| !names.iter().any(|s| s == n);

@@ -296,3 +296,63 @@ pub fn rk4_field_jacobians_vec<F: DualField + ?Sized, const NM: usize>(
         }
     }
 }
+
+/// The `Plant` methods every RK4 model shares, written once: `f`, `g`, the vector field and its
+/// continuous Jacobians from the model's [`DualField`], and `step`, `step_length_derivative` and
+/// `step_jacobians` as RK4 with `self.params.substeps` substeps, the Jacobians by one pass on
+/// `DualSVec64<$directions>` (`$directions = n + m`). Expanded inside `impl Plant for Model`.
+macro_rules! rk4_plant_methods {
+    ($directions:literal) => {
+        fn drift(&self, x: &[f64], out: &mut [f64]) {
+            $crate::dynamics::field_drift(self, x, out);
+        }
+        fn input_matrix(&self, x: &[f64], out: &mut nalgebra::DMatrix<f64>) {
+            $crate::dynamics::field_input_matrix(self, x, out);
+        }
+        fn vector_field(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
+            $crate::dynamics::DualField::field(self, x, u, out);
+        }
+        fn vector_field_jacobians(
+            &self,
+            x: &[f64],
+            u: &[f64],
+            a: &mut nalgebra::DMatrix<f64>,
+            b: &mut nalgebra::DMatrix<f64>,
+        ) -> bool {
+            $crate::dynamics::field_jacobians(self, x, u, a, b);
+            true
+        }
+        fn step(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
+            $crate::dynamics::rk4_field_step(self, x, u, dt, self.params.substeps, out);
+        }
+        fn step_length_derivative(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
+            $crate::dynamics::rk4_field_step_length_derivative(
+                self,
+                x,
+                u,
+                dt,
+                self.params.substeps,
+                out,
+            );
+        }
+        fn step_jacobians(
+            &self,
+            x: &[f64],
+            u: &[f64],
+            dt: f64,
+            a: &mut nalgebra::DMatrix<f64>,
+            b: &mut nalgebra::DMatrix<f64>,
+        ) {
+            $crate::dynamics::rk4_field_jacobians_vec::<_, $directions>(
+                self,
+                x,
+                u,
+                dt,
+                self.params.substeps,
+                a,
+                b,
+            );
+        }
+    };
+}
+pub(crate) use rk4_plant_methods;

@@ -18,11 +18,7 @@
 //! `α` jumps between `±π` (at the goal itself `ω` is continuous with a zero derivative).
 
 use super::unicycle::goal_bearing;
-use super::{
-    check_count, check_positive, clamped_policy, field_drift, field_input_matrix, field_jacobians,
-    rk4_field_jacobians_vec, rk4_field_step, rk4_field_step_length_derivative, saturate, DualField,
-    ParamError, Plant,
-};
+use super::{check_count, check_positive, clamped_policy, saturate, DualField, ParamError, Plant};
 use nalgebra::DMatrix;
 use num_dual::{Dual64, DualNum};
 
@@ -134,41 +130,7 @@ impl Plant for DynamicUnicycle {
     fn velocity(&self) -> Option<&[usize]> {
         None
     }
-    fn drift(&self, x: &[f64], out: &mut [f64]) {
-        field_drift(self, x, out);
-    }
-    fn input_matrix(&self, x: &[f64], out: &mut DMatrix<f64>) {
-        field_input_matrix(self, x, out);
-    }
-    fn vector_field(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
-        self.field(x, u, out);
-    }
-    fn vector_field_jacobians(
-        &self,
-        x: &[f64],
-        u: &[f64],
-        a: &mut DMatrix<f64>,
-        b: &mut DMatrix<f64>,
-    ) -> bool {
-        field_jacobians(self, x, u, a, b);
-        true
-    }
-    fn step(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
-        rk4_field_step(self, x, u, dt, self.params.substeps, out);
-    }
-    fn step_length_derivative(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
-        rk4_field_step_length_derivative(self, x, u, dt, self.params.substeps, out);
-    }
-    fn step_jacobians(
-        &self,
-        x: &[f64],
-        u: &[f64],
-        dt: f64,
-        a: &mut DMatrix<f64>,
-        b: &mut DMatrix<f64>,
-    ) {
-        rk4_field_jacobians_vec::<_, 6>(self, x, u, dt, self.params.substeps, a, b);
-    }
+    super::dual_rk4::rk4_plant_methods!(6);
 
     fn braking_policy(
         &self,
