@@ -9,8 +9,9 @@
 //! control step, so the figures are per step, averaged over the replayed window (cold starts
 //! included where the window has them). At the end of the window the filter is rebuilt, untimed.
 //!
-//! `paper/step_ipm` replays the same steps with the MPC's convex subproblems solved by the
-//! structured interior-point solver (`ConicSolver::Ipm`) instead of Clarabel.
+//! `paper/step` uses the default conic solver (the structured interior point, `ConicSolver::Ipm`);
+//! `paper/step_clarabel` replays the same steps with Clarabel alone. `nonlinear/unicycle_step`
+//! replays `scenarios/unicycle.toml` (the kinematic unicycle, RK4 with dual-number Jacobians).
 //!
 //! Run with `cargo bench -p bcbf --bench step`; see BENCHMARKS.md for the figures.
 
@@ -19,6 +20,7 @@ use bcbf::backup::{BackupPlan, MpcBackup, Schedule};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
 use bcbf::filter::{FilterQp, QpSolver, SafetyFilter};
+use bcbf::scenario::Scenario;
 use bcbf::sensitivity::RolloutWork;
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::sim::{simulate, Reference, Sinusoid};
@@ -216,9 +218,9 @@ fn paper(c: &mut Criterion) {
     c.bench_function("paper/step", |b| {
         b.iter_custom(|iters| case.time_steps(iters))
     });
-    // The same replay with the MPC's convex subproblems on the structured interior-point solver.
-    c.bench_function("paper/step_ipm", |b| {
-        b.iter_custom(|iters| with_solver(ConicSolver::Ipm, || case.time_steps(iters)))
+    // The same replay with the MPC's convex subproblems on Clarabel alone.
+    c.bench_function("paper/step_clarabel", |b| {
+        b.iter_custom(|iters| with_solver(ConicSolver::Clarabel, || case.time_steps(iters)))
     });
     bench_backup(c, &case);
     bench_sensitivity(c, &case);
@@ -272,12 +274,58 @@ fn feedback(c: &mut Criterion) {
     });
 }
 
+/// The whole closed loop of `scenarios/unicycle.toml` (600 steps), replayed as the paper's is.
+fn nonlinear(c: &mut Criterion) {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenarios/unicycle.toml");
+    let text = std::fs::read_to_string(path).expect("the shipped unicycle scenario");
+    let scenario = Scenario::from_toml::<&str>(&text, path, &[]).expect("a valid scenario");
+    let plant = scenario.plant.as_ref();
+    let filter = || {
+        SafetyFilter::new(
+            plant,
+            scenario.task.clone(),
+            scenario.settings.clone(),
+            scenario.bounds.clone(),
+        )
+        .expect("a valid filter")
+    };
+    let run = simulate(
+        plant,
+        &mut filter(),
+        &scenario.reference,
+        &scenario.initial_state,
+        scenario.duration,
+    )
+    .expect("the run completes");
+    let m = plant.input_dim();
+    c.bench_function("nonlinear/unicycle_step", |b| {
+        b.iter_custom(|iters| {
+            let mut f = filter();
+            let mut u = vec![0.0; m];
+            let mut total = Duration::ZERO;
+            let mut i = 0;
+            for _ in 0..iters {
+                if i == run.steps.len() {
+                    f = filter();
+                    i = 0;
+                }
+                let s = &run.steps[i];
+                let start = Instant::now();
+                black_box(f.step(plant, s.t, &s.x, &s.u_ref, &mut u));
+                total += start.elapsed();
+                i += 1;
+            }
+            total
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default()
         .sample_size(20)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(4));
-    targets = paper, scaling, feedback
+    targets = paper, scaling, feedback, nonlinear
 }
 criterion_main!(benches);
