@@ -273,6 +273,60 @@ fn mpc_solves_the_paper_start() {
     );
 }
 
+/// The SCP's certificate (linearized rows strictly inactive): a warm solve whose plan stays clear of
+/// the obstacle stops after one convex solve, and that plan is a fixed point of the iterations:
+/// solving again at the same state and time, linearized at it, returns the same plan. A plan that
+/// must bend around the obstacle (its linearized rows active) is not certified by its first solve,
+/// and its converged plan is a fixed point too.
+#[test]
+fn certified_plans_are_fixed_points() {
+    let s = setup();
+    let bounds = InputBounds::symmetric(2, 5.0);
+    for (x, t, clear) in [
+        ([0.0, 0.0, 0.0, 0.0], 0.0, true),
+        ([1.0, 2.0, 0.5, 1.0], 0.5, true),
+        ([6.8, 1.0, 0.0, 0.0], 0.5, false),
+        ([5.0, 0.2, 0.0, 0.0], 0.5, false),
+    ] {
+        let mut backup = mpc(&s);
+        let first = backup.solve(&s.plant, &x, t, &s.always, &bounds);
+        assert!(
+            matches!(first, MpcStatus::Solved { .. }),
+            "x = {x:?}: {first:?}"
+        );
+        if !clear {
+            assert!(first.iterations().unwrap() >= 2, "{first:?}");
+        }
+        let before = backup.plan().unwrap().clone();
+        let again = backup.solve(&s.plant, &x, t, &s.always, &bounds);
+        if clear {
+            assert_eq!(again, MpcStatus::Solved { iterations: 1 }, "x = {x:?}");
+        } else {
+            assert!(
+                matches!(again, MpcStatus::Solved { .. }),
+                "x = {x:?}: {again:?}"
+            );
+        }
+        let after = backup.plan().unwrap();
+        let moved = before
+            .states
+            .iter()
+            .zip(&after.states)
+            .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(moved <= 1e-5, "x = {x:?}: the plan moved by {moved}");
+        let h_min = (0..=s.settings.stages)
+            .map(|k| obstacle_h(after.state(k)))
+            .fold(f64::INFINITY, f64::min);
+        assert!(h_min >= -1e-6, "x = {x:?}: obstacle h = {h_min}");
+        if !clear {
+            assert!(
+                h_min <= 0.5,
+                "x = {x:?}: the plan does not bend around the obstacle"
+            );
+        }
+    }
+}
+
 /// A target out of reach within the horizon (tight bounds) gives a recovery plan, and a
 /// later solve with a previous plan falls back to `ShiftedPrevious`, whose plan is the previous
 /// inputs re-rolled from the new state; without a previous plan a recovery plan is used, and only

@@ -151,6 +151,14 @@ pub fn linear_model(value: f64, grad: &[f64], node: NodeState<'_>, xbar: &[f64])
     out
 }
 
+/// A position in a program's list of constraints (see [`ConicProgram::mark`]): the constraints
+/// added between two marks are a span whose margin [`ConicProgram::min_margin`] measures.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ConeMark {
+    ineq: usize,
+    socs: usize,
+}
+
 /// Rows of a conic program, grouped by cone, and the quadratic objective.
 #[derive(Debug, Default)]
 pub struct ConicProgram {
@@ -342,22 +350,45 @@ impl ConicProgram {
     }
 
     /// `Σ terms + rest + σ ≥ 0` with a new slack `σ ≥ 0` that costs `weight · σ`; returns the slack's
-    /// index. An exact (L1) penalty: with a weight above the constraint's multiplier the slack is
-    /// zero whenever the hard constraint is feasible.
+    /// index and the marks around the constraint itself (without the slack's own row `σ ≥ 0`). An
+    /// exact (L1) penalty: with a weight above the constraint's multiplier the slack is zero whenever
+    /// the hard constraint is feasible.
     pub fn soft_predicate_constraint(
         &mut self,
         terms: &[PredicateTerm<'_>],
         mut rest: Affine,
         weight: f64,
-    ) -> usize {
+    ) -> (usize, ConeMark, ConeMark) {
         let slack = self.add_variable(weight);
         rest.terms.push((slack, 1.0));
         self.non_negative(Affine {
             terms: vec![(slack, 1.0)],
             constant: 0.0,
         });
+        let from = self.mark();
         self.predicate_constraint(terms, rest);
-        slack
+        (slack, from, self.mark())
+    }
+
+    /// The current end of the inequality and cone lists.
+    pub fn mark(&self) -> ConeMark {
+        ConeMark {
+            ineq: self.ineq.len(),
+            socs: self.socs.len(),
+        }
+    }
+
+    /// The smallest margin at `z` of the constraints added between marks `from` and `to`: `e(z)` of
+    /// an inequality, `e₀(z) − ‖(e₁(z), …)‖` of a cone (`+∞` for an empty span). A positive margin
+    /// means every constraint of the span is strictly inactive at `z`.
+    pub fn min_margin(&self, from: ConeMark, to: ConeMark, z: &[f64]) -> f64 {
+        let value = |e: &Affine| e.constant + e.terms.iter().map(|&(j, v)| v * z[j]).sum::<f64>();
+        let ineq = self.ineq[from.ineq..to.ineq].iter().map(value);
+        let socs = self.socs[from.socs..to.socs].iter().map(|c| {
+            let r = c[1..].iter().map(|e| value(e).powi(2)).sum::<f64>().sqrt();
+            value(&c[0]) - r
+        });
+        ineq.chain(socs).fold(f64::INFINITY, f64::min)
     }
 
     /// Whether any term of a constraint would be linearized (a convex term at a variable node).

@@ -26,7 +26,9 @@
 //! The number of stages `K` is fixed and the stage length is `Δ = H(t)/K`, which keeps the problem's
 //! structure fixed as the horizon contracts.
 
-use super::conic::{linear_model, quiet_settings, Affine, ConicProgram, NodeState, PredicateTerm};
+use super::conic::{
+    linear_model, quiet_settings, Affine, ConeMark, ConicProgram, NodeState, PredicateTerm,
+};
 use super::{BackupPlan, Schedule};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
@@ -66,6 +68,10 @@ const SLACK_TOLERANCE: f64 = 1e-7;
 /// below a tenth of it the trust region grows back (up to [`TRUST_START`]).
 const DEFECT_REJECT: f64 = 0.5;
 
+/// Smallest margin, in the units of the constraint rows, for which a linearized constraint counts as
+/// strictly inactive at a subproblem's solution (the certificate of [`MpcBackup::iterate_scp`]).
+const INACTIVE_MARGIN: f64 = 1e-3;
+
 /// One backup problem: the plant, the state `x` at time `t`, the stage length `Δ`, the Always set
 /// and the input bounds.
 struct Problem<'a, P: ?Sized> {
@@ -84,6 +90,20 @@ impl<P: ?Sized> Clone for Problem<'_, P> {
 }
 
 impl<P: ?Sized> Copy for Problem<'_, P> {}
+
+/// What one convex subproblem gave.
+#[derive(Debug, Clone, Copy)]
+struct Step {
+    /// The largest slack of a softened constraint (`+∞` when the plan misses the target).
+    slack: f64,
+    /// The model gap: the largest difference between the subproblem's states and the candidate's
+    /// rollout (zero for linear plants).
+    defect: f64,
+    /// Whether every linearized constraint is strictly inactive at the solution of a subproblem
+    /// whose only approximations are those linearizations: the solution then solves the true
+    /// (unlinearized) problem, and relinearizing would return it again.
+    certified: bool,
+}
 
 /// What a run of sequential convex iterations achieved.
 #[derive(Debug, Clone, Copy)]
@@ -177,6 +197,12 @@ pub struct MpcBackup {
     candidate: BackupPlan,
     shifted: BackupPlan,
     slacks: Vec<usize>,
+    /// The constraints of the current subproblem that hold a linearized convex term (each a
+    /// restriction of the true constraint), as spans of the program's cones.
+    linearized: Vec<(ConeMark, ConeMark)>,
+    /// Whether the current subproblem's only approximations are those restrictions, so that a
+    /// solution at which they are all inactive solves the true problem.
+    certifiable: bool,
     set: Vec<usize>,
     prev_set: Vec<usize>,
     grad: Vec<f64>,
@@ -214,6 +240,8 @@ impl MpcBackup {
             candidate: BackupPlan::new(n, m, k),
             shifted: BackupPlan::new(n, m, k),
             slacks: Vec::new(),
+            linearized: Vec::new(),
+            certifiable: false,
             set: Vec::new(),
             prev_set: Vec::new(),
             grad: vec![0.0; n],
@@ -360,7 +388,12 @@ impl MpcBackup {
             0.0
         };
         for _ in 0..self.settings.scp_iterations {
-            let Some((slack, defect)) = self.convex_step(p) else {
+            let Some(Step {
+                slack,
+                defect,
+                certified,
+            }) = self.convex_step(p)
+            else {
                 break;
             };
             outcome.solves += 1;
@@ -404,7 +437,9 @@ impl MpcBackup {
                 objective = self.plan_objective();
                 (objective - before).abs() <= self.settings.scp_tolerance * (1.0 + objective.abs())
             };
-            if moved < self.settings.scp_tolerance || settled {
+            // A certified solution solves the true problem, so the next iterate would be the same
+            // plan: stop without the confirming solve.
+            if moved < self.settings.scp_tolerance || settled || (certified && outcome.feasible) {
                 outcome.converged = outcome.feasible;
                 break;
             }
@@ -508,9 +543,8 @@ impl MpcBackup {
     }
 
     /// One convex subproblem around `self.iterate`; on success the new iterate is in
-    /// `self.candidate` and the largest slack is returned with the model gap: the largest difference
-    /// between the subproblem's states and the candidate's rollout (zero for linear plants).
-    fn convex_step<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) -> Option<(f64, f64)> {
+    /// `self.candidate`, and the step's slack, model gap and certificate are returned.
+    fn convex_step<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) -> Option<Step> {
         let Problem {
             plant,
             x,
@@ -548,7 +582,16 @@ impl MpcBackup {
             &mut self.scratch,
         );
         let reaches = self.soft_terminal || h >= -TERMINAL_TOLERANCE;
-        Some((if reaches { slack } else { f64::INFINITY }, defect))
+        let certified = self.certifiable
+            && self
+                .linearized
+                .iter()
+                .all(|&(from, to)| self.program.min_margin(from, to, &sol.z) > INACTIVE_MARGIN);
+        Some(Step {
+            slack: if reaches { slack } else { f64::INFINITY },
+            defect,
+            certified,
+        })
     }
 
     /// Builds the convex subproblem around `self.iterate`.
@@ -569,7 +612,12 @@ impl MpcBackup {
         let prog = &mut self.program;
         prog.reset(n_var, n);
         self.slacks.clear();
+        self.linearized.clear();
+        // Linear dynamics are exact; a trust region means expression predicates, whose
+        // linearizations are not restrictions; a relaxed solve leaves constraints out.
+        self.certifiable = plant.is_linear() && !self.trust.is_finite() && !self.relax;
         let slacks = &mut self.slacks;
+        let linearized = &mut self.linearized;
         let relax = self.relax;
         let node = |k: usize| {
             if k == 0 {
@@ -660,7 +708,11 @@ impl MpcBackup {
                     terms: vec![(off_s + k - 1, -1.0)],
                     constant: 0.0,
                 };
+                let from = prog.mark();
                 prog.predicate_constraint(&[term], rest);
+                if ConicProgram::has_linearized_term(&[term]) {
+                    linearized.push((from, prog.mark()));
+                }
             }
         }
         let kappa = self.settings.kappa;
@@ -674,18 +726,25 @@ impl MpcBackup {
                     node: node(k_stages),
                     linearize_at: lin.state(k_stages),
                 };
-                if self.soft_terminal {
-                    prog.soft_predicate_constraint(
+                let span = if self.soft_terminal {
+                    let (_, from, to) = prog.soft_predicate_constraint(
                         &[term],
                         Affine::default(),
                         TERMINAL_SLACK_WEIGHT,
                     );
+                    (from, to)
                 } else {
+                    let from = prog.mark();
                     prog.predicate_constraint(&[term], Affine::constant(0.0));
+                    (from, prog.mark())
+                };
+                if ConicProgram::has_linearized_term(&[term]) {
+                    linearized.push(span);
                 }
             }
             // (17e) on the smooth value the filter uses, linearized (hard).
             None => {
+                self.certifiable = false;
                 let xb = lin.state(k_stages);
                 let h = self.target.smooth_value(xb, kappa, grad, scratch);
                 let e = linear_model(h, grad, node(k_stages), xb);
@@ -727,14 +786,27 @@ impl MpcBackup {
                                 node: node(k - 1),
                                 linearize_at: lin.state(k - 1),
                             };
-                            constrain(prog, slacks, relax, &[now, before], Affine::constant(0.0));
+                            constrain(
+                                prog,
+                                (slacks, linearized),
+                                relax,
+                                &[now, before],
+                                Affine::constant(0.0),
+                            );
                         } else {
-                            constrain(prog, slacks, relax, &[now], Affine::constant(0.0));
+                            constrain(
+                                prog,
+                                (slacks, linearized),
+                                relax,
+                                &[now],
+                                Affine::constant(0.0),
+                            );
                         }
                     }
                     None if relax => {}
                     None => {
                         // Several predicates or a box: the smooth h_G, linearized, softened.
+                        self.certifiable = false;
                         // `set` is not empty and holds only parts with predicates, so h_G exists.
                         let xk = lin.state(k);
                         if let Some(h) = always.value_grad_with(xk, lo, hi, grad, scratch) {
@@ -759,10 +831,11 @@ impl MpcBackup {
 }
 
 /// A predicate constraint; one with a linearized (non-convex) term is softened with a penalized slack
-/// recorded in `slacks` (or left out when `relax`), exact ones stay hard.
+/// recorded in `slacks`, and its span in `linearized` (or left out when `relax`); exact ones stay
+/// hard.
 fn constrain(
     prog: &mut ConicProgram,
-    slacks: &mut Vec<usize>,
+    (slacks, linearized): (&mut Vec<usize>, &mut Vec<(ConeMark, ConeMark)>),
     relax: bool,
     terms: &[PredicateTerm<'_>],
     rest: Affine,
@@ -771,7 +844,9 @@ fn constrain(
         if relax {
             return;
         }
-        slacks.push(prog.soft_predicate_constraint(terms, rest, SLACK_WEIGHT));
+        let (slack, from, to) = prog.soft_predicate_constraint(terms, rest, SLACK_WEIGHT);
+        slacks.push(slack);
+        linearized.push((from, to));
     } else {
         prog.predicate_constraint(terms, rest);
     }
