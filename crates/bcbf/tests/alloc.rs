@@ -1,12 +1,13 @@
 //! The per-step path allocates nothing after set-up: a counting global allocator (counting only on
-//! the thread that asks) around `SafetyFilter::step` and `FilterQp::solve` after warm-up.
+//! the thread that asks) around `SafetyFilter::step` / `step_into` after warm-up.
 //!
-//! Proven here: the filter QP (rows, active-set solve), the braking-backup path and the
-//! feedback-backup path (`controller.feedback_parts`, with the step report reused through
-//! `SafetyFilter::step_into`) allocate nothing. Not yet: a step that runs an MPC backup still allocates (Clarabel is set up per convex
-//! subproblem, and the step report lists the backups' statuses); the count is printed by
-//! `mpc_step_allocations_are_reported` and given in BENCHMARKS.md.
+//! Proven here: the filter QP (rows, active-set solve), the braking-backup path, the
+//! feedback-backup path (`controller.feedback_parts`) and the MPC-backup path with the structured
+//! conic solver (the convex program's rows, the solver's workspace and the plans are reused), the
+//! last two with the step report reused through `SafetyFilter::step_into`. Exempt: the steps that
+//! set up a backup's convex program, and solves the structured solver hands to Clarabel.
 
+use bcbf::backup::conic::handovers_on_this_thread;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
 use bcbf::filter::{SafetyFilter, StepReport};
 use bcbf::settings::{InputBounds, Settings};
@@ -101,24 +102,6 @@ fn braking_and_filter_path_allocates_nothing() {
     assert_eq!(allocations, 0, "the braking + filter path allocated");
 }
 
-/// The paper scenario's steps with an MPC backup still allocate: reported, not asserted.
-#[test]
-fn mpc_step_allocations_are_reported() {
-    let plant = DoubleIntegrator::planar();
-    let p = ["px", "py"];
-    let task = Task::builder(plant.state_names())
-        .always(0.0, 6.0, obstacle())
-        .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
-        .build()
-        .unwrap();
-    let (allocations, mpc_steps) = closed_loop_allocations(task, 20, 120);
-    assert_eq!(mpc_steps, 100);
-    println!(
-        "MPC steps allocate: {allocations} allocations over {mpc_steps} steps ({} per step)",
-        allocations / mpc_steps
-    );
-}
-
 /// The paper task with feedback backups for both Eventually parts, through `step_into` with one
 /// reused report: after ten warm-up steps, the 590 steps of both windows and the hand-off (feedback
 /// rollouts, braking backup, filter QP) allocate nothing.
@@ -160,4 +143,54 @@ fn feedback_backup_path_allocates_nothing() {
         "only {backup_steps} steps ran a feedback backup"
     );
     assert_eq!(total, 0, "the feedback backup path allocated");
+}
+
+/// The paper task with MPC backups for both Eventually parts, through `step_into` with one reused
+/// report: every step allocates nothing, except the steps that set up a backup's convex program
+/// (the first step of each backup) and the rare solves the structured solver hands to Clarabel
+/// (which allocates). Measured: 3 such steps of 600 (steps 0 and 300 start the backups; one
+/// hand-over).
+#[test]
+fn mpc_backup_path_allocates_nothing_after_set_up() {
+    let plant = DoubleIntegrator::planar();
+    let p = ["px", "py"];
+    let task = Task::builder(plant.state_names())
+        .always(0.0, 6.0, obstacle())
+        .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
+        .eventually(3.2, 6.0, Predicate::ball_inside(&p, &[6.0, 5.0], 1.0))
+        .build()
+        .unwrap();
+    let settings = Settings::defaults(2);
+    let dt = settings.dt;
+    let mut filter =
+        SafetyFilter::new(&plant, task, settings, InputBounds::symmetric(2, 5.0)).unwrap();
+    let reference = Sinusoid::paper();
+    let (mut x, mut next) = (vec![0.0; 4], vec![0.0; 4]);
+    let (mut u, mut u_ref) = (vec![0.0; 2], vec![0.0; 2]);
+    let mut report = StepReport::new();
+    let (mut parts, mut exempt, mut mpc_steps) = (Vec::new(), Vec::new(), 0);
+    let mut allocating = Vec::new();
+    for step in 0..600 {
+        let t = step as f64 * dt;
+        reference.eval(t, &x, &mut u_ref);
+        let handovers = handovers_on_this_thread();
+        let ((), n) = count(|| filter.step_into(&plant, t, &x, &u_ref, &mut u, &mut report));
+        let now: Vec<usize> = report.backups.iter().map(|b| b.0).collect();
+        let set_up = now.iter().any(|part| !parts.contains(part));
+        if set_up || handovers_on_this_thread() > handovers {
+            exempt.push(step);
+        } else if n > 0 {
+            allocating.push((step, n));
+        }
+        mpc_steps += usize::from(!now.is_empty());
+        parts = now;
+        plant.step(&x, &u, dt, &mut next);
+        std::mem::swap(&mut x, &mut next);
+    }
+    assert!(mpc_steps > 550, "only {mpc_steps} steps ran an MPC backup");
+    assert!(exempt.len() <= 6, "set-up or hand-over steps: {exempt:?}");
+    assert!(
+        allocating.is_empty(),
+        "steps that allocated (step, count): {allocating:?}"
+    );
 }

@@ -144,10 +144,7 @@ impl Tally {
 fn random_program(prog: &mut ConicProgram, rng: &mut Rng) {
     let n = 4 + (rng.uniform(0.0, 12.0) as usize);
     prog.reset(n, 1);
-    let term = |i: usize, c: f64| Affine {
-        terms: vec![(i, c)],
-        constant: 0.0,
-    };
+    let term = Affine::term;
     for i in 0..n {
         prog.add_quadratic_cost(i, rng.uniform(1e-3, 2.0));
         prog.add_linear_cost(i, rng.uniform(-3.0, 3.0));

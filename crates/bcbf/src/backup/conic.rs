@@ -15,12 +15,17 @@ use crate::spec::{Predicate, Shape};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use ipm::{Cones, Ipm, IpmSettings, IpmStatus, Rows};
+use smallvec::SmallVec;
+
+/// The terms of an [`Affine`]: up to 16 are held inline, so that building the MPC's rows (a
+/// dynamics row has `1 + n + m` terms) does not allocate.
+pub type Terms = SmallVec<[(usize, f64); 16]>;
 
 /// An affine expression `Σ cᵢ zᵢ + constant` over the program's variables.
 #[derive(Debug, Clone, Default)]
 pub struct Affine {
     /// `(variable, coefficient)` pairs; repeated variables add up.
-    pub terms: Vec<(usize, f64)>,
+    pub terms: Terms,
     /// The constant.
     pub constant: f64,
 }
@@ -29,9 +34,24 @@ impl Affine {
     /// A constant.
     pub fn constant(c: f64) -> Self {
         Affine {
-            terms: Vec::new(),
+            terms: Terms::new(),
             constant: c,
         }
+    }
+
+    /// The single term `c · zᵢ`.
+    pub fn term(i: usize, c: f64) -> Self {
+        let mut terms = Terms::new();
+        terms.push((i, c));
+        Affine {
+            terms,
+            constant: 0.0,
+        }
+    }
+
+    /// The value at `z`.
+    pub fn value(&self, z: &[f64]) -> f64 {
+        self.constant + self.terms.iter().map(|&(j, v)| v * z[j]).sum::<f64>()
     }
 
     /// Adds `c · e`.
@@ -72,10 +92,7 @@ impl NodeState<'_> {
     pub fn component(&self, i: usize) -> Affine {
         match self {
             NodeState::Fixed(x) => Affine::constant(x[i]),
-            NodeState::Variables(off) => Affine {
-                terms: vec![(off + i, 1.0)],
-                constant: 0.0,
-            },
+            NodeState::Variables(off) => Affine::term(off + i, 1.0),
         }
     }
 }
@@ -165,13 +182,52 @@ pub struct ConicProgram {
     n: usize,
     eq: Vec<Affine>,
     ineq: Vec<Affine>,
-    socs: Vec<Vec<Affine>>,
+    socs: SocRows,
     q: Vec<f64>,
     p_diag: Vec<f64>,
     grad: Vec<f64>,
     cache: SolverCache,
     solver: ConicSolver,
     ipm: IpmWork,
+}
+
+/// The rows of the second-order cones, stored flat (cone `c` holds rows `ends[c−1]..ends[c]`), so
+/// that a program rebuilt with the same shape reuses its storage.
+#[derive(Debug, Clone, Default)]
+struct SocRows {
+    rows: Vec<Affine>,
+    ends: Vec<usize>,
+}
+
+impl SocRows {
+    fn clear(&mut self) {
+        self.rows.clear();
+        self.ends.clear();
+    }
+
+    fn len(&self) -> usize {
+        self.ends.len()
+    }
+
+    /// Appends a row to the cone being built.
+    fn push_row(&mut self, e: Affine) {
+        self.rows.push(e);
+    }
+
+    /// Closes the cone being built.
+    fn close(&mut self) {
+        self.ends.push(self.rows.len());
+    }
+
+    /// The cones' rows, in order.
+    fn iter(&self) -> impl Iterator<Item = &[Affine]> + '_ {
+        (0..self.ends.len()).map(move |c| self.cone(c))
+    }
+
+    fn cone(&self, c: usize) -> &[Affine] {
+        let start = if c == 0 { 0 } else { self.ends[c - 1] };
+        &self.rows[start..self.ends[c]]
+    }
 }
 
 /// Which solver [`ConicProgram::solve`] uses.
@@ -341,10 +397,7 @@ impl ConicProgram {
     pub fn soft_non_negative(&mut self, mut e: Affine, weight: f64) -> usize {
         let slack = self.add_variable(weight);
         e.terms.push((slack, 1.0));
-        self.non_negative(Affine {
-            terms: vec![(slack, 1.0)],
-            constant: 0.0,
-        });
+        self.non_negative(Affine::term(slack, 1.0));
         self.non_negative(e);
         slack
     }
@@ -361,10 +414,7 @@ impl ConicProgram {
     ) -> (usize, ConeMark, ConeMark) {
         let slack = self.add_variable(weight);
         rest.terms.push((slack, 1.0));
-        self.non_negative(Affine {
-            terms: vec![(slack, 1.0)],
-            constant: 0.0,
-        });
+        self.non_negative(Affine::term(slack, 1.0));
         let from = self.mark();
         self.predicate_constraint(terms, rest);
         (slack, from, self.mark())
@@ -382,11 +432,15 @@ impl ConicProgram {
     /// an inequality, `e₀(z) − ‖(e₁(z), …)‖` of a cone (`+∞` for an empty span). A positive margin
     /// means every constraint of the span is strictly inactive at `z`.
     pub fn min_margin(&self, from: ConeMark, to: ConeMark, z: &[f64]) -> f64 {
-        let value = |e: &Affine| e.constant + e.terms.iter().map(|&(j, v)| v * z[j]).sum::<f64>();
-        let ineq = self.ineq[from.ineq..to.ineq].iter().map(value);
-        let socs = self.socs[from.socs..to.socs].iter().map(|c| {
-            let r = c[1..].iter().map(|e| value(e).powi(2)).sum::<f64>().sqrt();
-            value(&c[0]) - r
+        let ineq = self.ineq[from.ineq..to.ineq].iter().map(|e| e.value(z));
+        let socs = (from.socs..to.socs).map(|c| {
+            let c = self.socs.cone(c);
+            let r = c[1..]
+                .iter()
+                .map(|e| e.value(z).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            c[0].value(z) - r
         });
         ineq.chain(socs).fold(f64::INFINITY, f64::min)
     }
@@ -424,16 +478,16 @@ impl ConicProgram {
                 w.constant += radius * radius;
                 let mut top = w.clone();
                 top.constant += 1.0;
-                let mut cone = vec![top];
+                self.socs.push_row(top);
                 for (k, &i) in idx.iter().enumerate() {
                     let mut d = Affine::scaled(&term.node.component(i), 2.0);
                     d.constant -= 2.0 * center[k];
-                    cone.push(d);
+                    self.socs.push_row(d);
                 }
                 let mut bottom = w;
                 bottom.constant -= 1.0;
-                cone.push(bottom);
-                self.socs.push(cone);
+                self.socs.push_row(bottom);
+                self.socs.close();
             }
             Shape::Box { lower, upper } => {
                 // σ minₚ pieceₚ + other ≥ 0  ⇔  σ pieceₚ + other ≥ 0 for every piece.
@@ -457,7 +511,7 @@ impl ConicProgram {
 
     /// Number of constraint rows.
     pub fn rows(&self) -> usize {
-        self.eq.len() + self.ineq.len() + self.socs.iter().map(Vec::len).sum::<usize>()
+        self.eq.len() + self.ineq.len() + self.socs.rows.len()
     }
 
     /// How many solves set Clarabel up anew and how many updated the previous solver's data.
@@ -490,12 +544,15 @@ impl ConicProgram {
     /// The largest violation of the program's constraints at `z`: `|e|` on equalities, `−e` on
     /// inequalities, `‖(e₁, …)‖ − e₀` on cones (0 when `z` is feasible).
     pub fn violation(&self, z: &[f64]) -> f64 {
-        let value = |e: &Affine| e.constant + e.terms.iter().map(|&(j, v)| v * z[j]).sum::<f64>();
-        let eq = self.eq.iter().map(|e| value(e).abs());
-        let ineq = self.ineq.iter().map(|e| -value(e));
+        let eq = self.eq.iter().map(|e| e.value(z).abs());
+        let ineq = self.ineq.iter().map(|e| -e.value(z));
         let socs = self.socs.iter().map(|c| {
-            let t = value(&c[0]);
-            let r = c[1..].iter().map(|e| value(e).powi(2)).sum::<f64>().sqrt();
+            let t = c[0].value(z);
+            let r = c[1..]
+                .iter()
+                .map(|e| e.value(z).powi(2))
+                .sum::<f64>()
+                .sqrt();
             r - t
         });
         eq.chain(ineq).chain(socs).fold(0.0, f64::max)
@@ -503,7 +560,8 @@ impl ConicProgram {
 
     /// A second-order cone `(e₀, e₁, …) ∈ SOC`, `e₀ ≥ ‖(e₁, …)‖`.
     pub fn second_order_cone(&mut self, rows: Vec<Affine>) {
-        self.socs.push(rows);
+        rows.into_iter().for_each(|e| self.socs.push_row(e));
+        self.socs.close();
     }
 
     /// Replaces this program's data by `other`'s, keeping this program's solvers (so that a
@@ -556,12 +614,25 @@ impl ConicProgram {
 
     /// Solves with the chosen solver (the tolerances and iteration limit of `settings` apply to
     /// both). Never panics on infeasibility: the status says what happened.
-    pub fn solve(&mut self, mut settings: DefaultSettings<f64>) -> ConicSolution {
-        if let Some(tol) = TOLERANCE.with(|t| t.get()) {
-            settings.tol_gap_abs = tol;
-            settings.tol_gap_rel = tol;
-            settings.tol_feas = tol;
+    pub fn solve(&mut self, settings: DefaultSettings<f64>) -> ConicSolution {
+        let mut z = Vec::new();
+        let (status, iterations) = self.solve_into(&settings, &mut z);
+        ConicSolution {
+            status,
+            z,
+            iterations,
         }
+    }
+
+    /// [`ConicProgram::solve`] with the primal solution written to `z` (resized to the number of
+    /// variables) and the status and iterations returned: with the structured solver and a
+    /// program whose structure was solved before, this allocates nothing.
+    pub fn solve_into(
+        &mut self,
+        settings: &DefaultSettings<f64>,
+        z: &mut Vec<f64>,
+    ) -> (SolverStatus, u32) {
+        let tolerance = TOLERANCE.with(|t| t.get());
         RECORDING.with(|r| {
             if let Some(list) = r.borrow_mut().as_mut() {
                 list.push(self.snapshot());
@@ -569,17 +640,57 @@ impl ConicProgram {
         });
         let solver = FORCED.with(|f| f.get()).unwrap_or(self.solver);
         if solver == ConicSolver::Ipm {
-            if let Some(sol) = self.solve_ipm(&settings) {
+            let tol = |v: f64| tolerance.unwrap_or(v);
+            let ipm_settings = IpmSettings {
+                max_iter: settings.max_iter,
+                tol_feas: tol(settings.tol_feas),
+                tol_gap_abs: tol(settings.tol_gap_abs),
+                tol_gap_rel: tol(settings.tol_gap_rel),
+                tol_infeas_abs: settings.tol_infeas_abs,
+            };
+            if let Some(out) = self.solve_ipm_into(&ipm_settings, z) {
                 self.ipm.finished += 1;
-                return sol;
+                return out;
             }
             self.ipm.handed_over += 1;
+            HANDED_OVER.with(|c| c.set(c.get() + 1));
         }
-        self.solve_clarabel(settings)
+        let mut settings = settings.clone();
+        if let Some(tol) = tolerance {
+            settings.tol_gap_abs = tol;
+            settings.tol_gap_rel = tol;
+            settings.tol_feas = tol;
+        }
+        let sol = self.solve_clarabel(settings);
+        z.clear();
+        z.extend_from_slice(&sol.z);
+        (sol.status, sol.iterations)
     }
 
     /// Solves with the structured solver; `None` when it could not decide.
     pub fn solve_ipm(&mut self, settings: &DefaultSettings<f64>) -> Option<ConicSolution> {
+        let ipm_settings = IpmSettings {
+            max_iter: settings.max_iter,
+            tol_feas: settings.tol_feas,
+            tol_gap_abs: settings.tol_gap_abs,
+            tol_gap_rel: settings.tol_gap_rel,
+            tol_infeas_abs: settings.tol_infeas_abs,
+        };
+        let mut z = Vec::new();
+        let (status, iterations) = self.solve_ipm_into(&ipm_settings, &mut z)?;
+        Some(ConicSolution {
+            status,
+            z,
+            iterations,
+        })
+    }
+
+    /// The structured solver's solve into `z`; `None` when it could not decide.
+    fn solve_ipm_into(
+        &mut self,
+        settings: &IpmSettings,
+        z: &mut Vec<f64>,
+    ) -> Option<(SolverStatus, u32)> {
         let w = &mut self.ipm;
         w.rows.clear();
         let mut push = |e: &Affine, rows: &mut Rows| {
@@ -591,32 +702,23 @@ impl ConicProgram {
         self.eq.iter().for_each(|e| push(e, &mut w.rows));
         self.ineq.iter().for_each(|e| push(e, &mut w.rows));
         w.cones.socs.clear();
-        for cone in &self.socs {
+        for cone in self.socs.iter() {
             cone.iter().for_each(|e| push(e, &mut w.rows));
             w.cones.socs.push(cone.len());
         }
         w.cones.eq = self.eq.len();
         w.cones.nonneg = self.ineq.len();
-        let ipm_settings = IpmSettings {
-            max_iter: settings.max_iter,
-            tol_feas: settings.tol_feas,
-            tol_gap_abs: settings.tol_gap_abs,
-            tol_gap_rel: settings.tol_gap_rel,
-            tol_infeas_abs: settings.tol_infeas_abs,
-        };
         let result = w
             .solver
-            .solve(&self.p_diag, &self.q, &w.rows, &w.cones, &ipm_settings);
+            .solve(&self.p_diag, &self.q, &w.rows, &w.cones, settings);
         let status = match result.status {
             IpmStatus::Solved => SolverStatus::Solved,
             IpmStatus::PrimalInfeasible => SolverStatus::PrimalInfeasible,
             IpmStatus::MaxIterations | IpmStatus::NumericalError => return None,
         };
-        Some(ConicSolution {
-            status,
-            z: w.solver.z().to_vec(),
-            iterations: result.iterations,
-        })
+        z.clear();
+        z.extend_from_slice(w.solver.z());
+        Some((status, result.iterations))
     }
 
     /// Solves with Clarabel, reusing the previous solve's solver when the structure is the same.
@@ -643,7 +745,7 @@ impl ConicProgram {
         if !self.ineq.is_empty() {
             cones.push(SupportedConeT::NonnegativeConeT(self.ineq.len()));
         }
-        for cone in &self.socs {
+        for cone in self.socs.iter() {
             cone.iter().for_each(|e| push_row(e, &mut b));
             cones.push(SupportedConeT::SecondOrderConeT(cone.len()));
         }
@@ -675,6 +777,13 @@ thread_local! {
         const { std::cell::RefCell::new(None) };
     static FORCED: std::cell::Cell<Option<ConicSolver>> = const { std::cell::Cell::new(None) };
     static TOLERANCE: std::cell::Cell<Option<f64>> = const { std::cell::Cell::new(None) };
+    static HANDED_OVER: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// How many solves the structured solver has handed to Clarabel on this thread so far, over every
+/// program (for tests that tell the structured path from the Clarabel fallback).
+pub fn handovers_on_this_thread() -> usize {
+    HANDED_OVER.with(|c| c.get())
 }
 
 /// Runs `f` and returns, with its result, a [`ConicProgram::snapshot`] of every program solved on

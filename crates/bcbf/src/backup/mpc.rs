@@ -35,6 +35,7 @@ use crate::dynamics::Plant;
 use crate::sensitivity::{rollout_closed_loop, RolloutWork};
 use crate::settings::{InputBounds, Settings};
 use crate::spec::{Predicate, Shape, StateFormula};
+use clarabel::solver::{DefaultSettings, SolverStatus};
 use nalgebra::DMatrix;
 
 /// Weight of the small quadratic regularization on inputs and epigraph variables, which makes the
@@ -192,6 +193,10 @@ pub struct MpcBackup {
     target: StateFormula,
     settings: Settings,
     program: ConicProgram,
+    /// The conic solvers' settings ([`quiet_settings`]), built once.
+    conic_settings: DefaultSettings<f64>,
+    /// The last subproblem's primal solution.
+    solution: Vec<f64>,
     plan: BackupPlan,
     iterate: BackupPlan,
     candidate: BackupPlan,
@@ -235,6 +240,8 @@ impl MpcBackup {
             target,
             settings: settings.clone(),
             program: ConicProgram::default(),
+            conic_settings: quiet_settings(),
+            solution: Vec::new(),
             plan: BackupPlan::new(n, m, k),
             iterate: BackupPlan::new(n, m, k),
             candidate: BackupPlan::new(n, m, k),
@@ -554,21 +561,25 @@ impl MpcBackup {
             ..
         } = *p;
         self.build(p);
-        let sol = self.program.solve(quiet_settings());
-        if !sol.is_solved() || sol.z.iter().any(|v| !v.is_finite()) {
+        let (status, _) = self
+            .program
+            .solve_into(&self.conic_settings, &mut self.solution);
+        let z = &self.solution;
+        let solved = matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved);
+        if !solved || z.iter().any(|v| !v.is_finite()) {
             return None;
         }
         let km = self.iterate.inputs.len();
-        self.candidate.inputs.copy_from_slice(&sol.z[..km]);
+        self.candidate.inputs.copy_from_slice(&z[..km]);
         let m = bounds.lower.len();
         for stage in self.candidate.inputs.chunks_mut(m) {
             bounds.clamp(stage);
         }
         self.candidate.start_time = t;
         self.candidate.rollout(plant, x, dt, &mut self.work);
-        let slack = self.slacks.iter().map(|&i| sol.z[i]).fold(0.0, f64::max);
+        let slack = self.slacks.iter().map(|&i| z[i]).fold(0.0, f64::max);
         let n = plant.state_dim();
-        let defect = sol.z[km..km + self.candidate.stages() * n]
+        let defect = z[km..km + self.candidate.stages() * n]
             .iter()
             .zip(&self.candidate.states[n..])
             .fold(0.0_f64, |acc, (a, b)| acc.max((a - b).abs()));
@@ -586,7 +597,7 @@ impl MpcBackup {
             && self
                 .linearized
                 .iter()
-                .all(|&(from, to)| self.program.min_margin(from, to, &sol.z) > INACTIVE_MARGIN);
+                .all(|&(from, to)| self.program.min_margin(from, to, z) > INACTIVE_MARGIN);
         Some(Step {
             slack: if reaches { slack } else { f64::INFINITY },
             defect,
@@ -671,10 +682,7 @@ impl MpcBackup {
         // Input bounds (17c).
         for k in 0..k_stages {
             for j in 0..m {
-                let u = Affine {
-                    terms: vec![(k * m + j, 1.0)],
-                    constant: 0.0,
-                };
+                let u = Affine::term(k * m + j, 1.0);
                 let mut lo = u.clone();
                 lo.constant -= bounds.lower[j];
                 prog.non_negative(lo);
@@ -704,10 +712,7 @@ impl MpcBackup {
                     node: node(k),
                     linearize_at: lin.state(k),
                 };
-                let rest = Affine {
-                    terms: vec![(off_s + k - 1, -1.0)],
-                    constant: 0.0,
-                };
+                let rest = Affine::term(off_s + k - 1, -1.0);
                 let from = prog.mark();
                 prog.predicate_constraint(&[term], rest);
                 if ConicProgram::has_linearized_term(&[term]) {
