@@ -3,6 +3,9 @@
 //!
 //! Decision variables: `π_0..π_{K−1}`, `x_1..x_K` and epigraph variables `s_1..s_K` with
 //! `s_k ≤ h_μ(x_k)` for every predicate `μ` of `ψ_i` (so `s_k ≤ min_μ h_μ(x_k)`, the exact robustness).
+//! When `ψ_i` is one ball to be inside or one half-plane, `h_ψ` is concave with a diagonal Hessian
+//! and the objective holds it directly (`β ‖q − c‖²` up to a constant, or a linear term), with no
+//! epigraph variables or cones (so also without their regularization `½ 10⁻⁴ s_k²`): K cones fewer.
 //!
 //! ```text
 //! maximize   β_K s_K + Σ_{k=1}^{K−1} β_k s_k                                  (17a)
@@ -618,7 +621,14 @@ impl MpcBackup {
         let (n, m, k_stages) = (plant.state_dim(), plant.input_dim(), self.settings.stages);
         let off_x = k_stages * m;
         let off_s = off_x + k_stages * n;
-        let n_var = off_s + k_stages;
+        // A target whose value is concave with a diagonal Hessian (one ball to be inside, one
+        // half-plane) enters the objective directly; otherwise through epigraph variables s_k.
+        let direct = direct_objective(self.target.literals());
+        let n_var = if direct.is_some() {
+            off_s
+        } else {
+            off_s + k_stages
+        };
         let lin = &self.iterate;
         let prog = &mut self.program;
         prog.reset(n_var, n);
@@ -644,8 +654,34 @@ impl MpcBackup {
             } else {
                 self.settings.beta_stage
             };
-            prog.add_linear_cost(off_s + k - 1, -beta);
-            prog.add_quadratic_cost(off_s + k - 1, REGULARIZATION);
+            match direct {
+                // −β h(x_k) itself: β ‖q − c‖² (up to a constant) for a ball, −β h for a
+                // half-plane.
+                Some(mu) => {
+                    let off = off_x + (k - 1) * n;
+                    match mu.shape() {
+                        Shape::Ball { center, .. } => {
+                            for (&i, &c) in mu.indices().iter().zip(center) {
+                                prog.add_quadratic_cost(off + i, 2.0 * beta);
+                                prog.add_linear_cost(off + i, -2.0 * beta * c);
+                            }
+                        }
+                        Shape::HalfPlane { normal, .. } => {
+                            let sign = mu.side().sign();
+                            for (&i, &a) in mu.indices().iter().zip(normal) {
+                                prog.add_linear_cost(off + i, beta * sign * a);
+                            }
+                        }
+                        Shape::Box { .. } | Shape::Expression { .. } => {
+                            unreachable!("direct_objective takes balls and half-planes only")
+                        }
+                    }
+                }
+                None => {
+                    prog.add_linear_cost(off_s + k - 1, -beta);
+                    prog.add_quadratic_cost(off_s + k - 1, REGULARIZATION);
+                }
+            }
         }
         for i in 0..off_x {
             prog.add_quadratic_cost(i, REGULARIZATION);
@@ -704,7 +740,8 @@ impl MpcBackup {
         }
         // Robustness epigraph s_k ≤ h_μ(x_k) and the terminal reach constraint (17e).
         let literals = self.target.literals();
-        for k in 1..=k_stages {
+        let epigraph_stages = if direct.is_some() { 0 } else { k_stages };
+        for k in 1..=epigraph_stages {
             for mu in literals {
                 let term = PredicateTerm {
                     predicate: mu,
@@ -854,6 +891,19 @@ fn constrain(
         linearized.push((from, to));
     } else {
         prog.predicate_constraint(terms, rest);
+    }
+}
+
+/// The target's single predicate when its value `h` can be the objective itself, `−β h` convex with a
+/// diagonal Hessian: a ball to be inside (`h = r² − ‖q − c‖²`) or a half-plane (affine).
+fn direct_objective(literals: &[Predicate]) -> Option<&Predicate> {
+    match literals {
+        [mu] => match mu.shape() {
+            Shape::Ball { .. } if mu.side().sign() > 0.0 => Some(mu),
+            Shape::HalfPlane { .. } => Some(mu),
+            _ => None,
+        },
+        _ => None,
     }
 }
 
