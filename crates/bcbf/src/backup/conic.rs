@@ -188,6 +188,7 @@ pub struct ConicProgram {
     grad: Vec<f64>,
     cache: SolverCache,
     solver: ConicSolver,
+    warm_start: bool,
     ipm: IpmWork,
 }
 
@@ -590,6 +591,18 @@ impl ConicProgram {
         self.solver = solver;
     }
 
+    /// Whether the structured solver starts from the previous solution when this program has the
+    /// structure of the last one it solved (default off; the MPC turns it on). See
+    /// [`ipm::Ipm::solve`].
+    pub fn set_warm_start(&mut self, on: bool) {
+        self.warm_start = on;
+    }
+
+    /// The structured solver's warm starts and, of those, the ones solved again from a cold start.
+    pub fn warm_counts(&self) -> (usize, usize) {
+        (self.ipm.solver.warm_starts, self.ipm.solver.warm_restarts)
+    }
+
     /// The solver of [`ConicProgram::solve`].
     pub fn solver(&self) -> ConicSolver {
         self.solver
@@ -647,6 +660,7 @@ impl ConicProgram {
                 tol_gap_abs: tol(settings.tol_gap_abs),
                 tol_gap_rel: tol(settings.tol_gap_rel),
                 tol_infeas_abs: settings.tol_infeas_abs,
+                warm_start: self.warm_start,
             };
             if let Some(out) = self.solve_ipm_into(&ipm_settings, z) {
                 self.ipm.finished += 1;
@@ -675,6 +689,7 @@ impl ConicProgram {
             tol_gap_abs: settings.tol_gap_abs,
             tol_gap_rel: settings.tol_gap_rel,
             tol_infeas_abs: settings.tol_infeas_abs,
+            warm_start: self.warm_start,
         };
         let mut z = Vec::new();
         let (status, iterations) = self.solve_ipm_into(&ipm_settings, &mut z)?;

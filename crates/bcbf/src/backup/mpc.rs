@@ -72,6 +72,13 @@ const SLACK_TOLERANCE: f64 = 1e-7;
 /// below a tenth of it the trust region grows back (up to [`TRUST_START`]).
 const DEFECT_REJECT: f64 = 0.5;
 
+/// Linear plants: the iterations also stop when the plan's objective (17a) changes by less than
+/// this, relative. The programs are nearly flat in the inputs (regularization [`REGULARIZATION`]),
+/// so solutions within the solver's tolerances can differ in the inputs by more than
+/// `scp_tolerance` while the plan's worth does not change; a step that still improves the plan
+/// changes it by far more.
+const LINEAR_SETTLE: f64 = 1e-6;
+
 /// Smallest margin, in the units of the constraint rows, for which a linearized constraint counts as
 /// strictly inactive at a subproblem's solution (the certificate of [`MpcBackup::iterate_scp`]).
 const INACTIVE_MARGIN: f64 = 1e-3;
@@ -242,7 +249,11 @@ impl MpcBackup {
             schedule,
             target,
             settings: settings.clone(),
-            program: ConicProgram::default(),
+            program: {
+                let mut program = ConicProgram::default();
+                program.set_warm_start(true);
+                program
+            },
             conic_settings: quiet_settings(),
             solution: Vec::new(),
             plan: BackupPlan::new(n, m, k),
@@ -392,10 +403,12 @@ impl MpcBackup {
             .iter()
             .zip(&p.bounds.upper)
             .fold(0.0_f64, |acc, (l, u)| acc.max(u - l));
-        let mut objective = if nonlinear {
-            self.plan_objective()
+        let mut objective = self.plan_objective();
+        // How much the plan's objective may still change when the iterations count as settled.
+        let settle = if nonlinear {
+            self.settings.scp_tolerance
         } else {
-            0.0
+            LINEAR_SETTLE
         };
         for _ in 0..self.settings.scp_iterations {
             let Some(Step {
@@ -442,10 +455,10 @@ impl MpcBackup {
             // Nonlinear plants also stop when the plan's true objective (17a) settles: iterations
             // of a linearization converge only linearly, and the last input changes then no
             // longer change the plan's worth.
-            let settled = nonlinear && {
+            let settled = {
                 let before = objective;
                 objective = self.plan_objective();
-                (objective - before).abs() <= self.settings.scp_tolerance * (1.0 + objective.abs())
+                (objective - before).abs() <= settle * (1.0 + objective.abs())
             };
             // A certified solution solves the true problem, so the next iterate would be the same
             // plan: stop without the confirming solve.

@@ -56,6 +56,9 @@ pub struct IpmSettings {
     pub tol_gap_rel: f64,
     /// Absolute tolerance of the infeasibility certificate (`bᵀy < −tol_infeas_abs`).
     pub tol_infeas_abs: f64,
+    /// Start from the previous solution when the previous solve was of the same structure and
+    /// solved it (see [`Ipm::solve`]).
+    pub warm_start: bool,
 }
 
 impl Default for IpmSettings {
@@ -66,6 +69,7 @@ impl Default for IpmSettings {
             tol_gap_abs: 1e-8,
             tol_gap_rel: 1e-8,
             tol_infeas_abs: 1e-8,
+            warm_start: false,
         }
     }
 }
@@ -304,6 +308,12 @@ pub struct Ipm {
     b30: Vec<f64>,
     rhs0: Vec<f64>,
     ysol: Vec<f64>,
+    /// Whether the iterates hold the solution of the last solve, of the current structure.
+    warm: bool,
+    /// Solves started from the previous solution, and those of them that had to start again cold.
+    pub warm_starts: usize,
+    /// Warm starts that did not finish within [`WARM_ITERATIONS`] and were solved again cold.
+    pub warm_restarts: usize,
     /// Symbolic analyses made.
     pub analyses: usize,
     /// Refinement corrections made (over all solves).
@@ -331,6 +341,12 @@ const REFINE_STEPS: usize = 10;
 const REFINE_ABS: f64 = 1e-12;
 const REFINE_REL: f64 = 1e-13;
 const REFINE_RATIO: f64 = 5.0;
+/// How far a warm start moves the previous slacks and multipliers into the interior: every
+/// nonnegative entry is raised to at least this, every cone's first entry to at least this above the
+/// norm of the rest.
+const WARM_SHIFT: f64 = 0.1;
+/// Iterations a warm start may take before the solve starts again from the cold initial point.
+const WARM_ITERATIONS: u32 = 25;
 
 impl Ipm {
     /// The primal solution of the last solve.
@@ -587,6 +603,13 @@ impl Ipm {
     }
 
     /// Solves the program; the solution is then in [`Ipm::z`].
+    ///
+    /// With `settings.warm_start`, a program of the same structure as the last one solved starts
+    /// from that solution, its slacks and multipliers moved into the interior by [`WARM_SHIFT`]
+    /// (the MPC's successive programs differ only by the measured state and the linearization
+    /// point); if that start does not finish within [`WARM_ITERATIONS`] iterations, or fails, the
+    /// solve starts again from the cold initial point, so a warm start can cost time but never
+    /// changes what the solver can decide.
     pub fn solve(
         &mut self,
         p_diag: &[f64],
@@ -596,11 +619,48 @@ impl Ipm {
         settings: &IpmSettings,
     ) -> IpmResult {
         let n = q.len();
-        let me = cones.eq;
-        let mc = rows.len() - me;
         if !self.matches(n, rows, cones) {
             self.analyse(n, rows, cones);
+            self.warm = false;
         }
+        let warm = settings.warm_start && std::mem::replace(&mut self.warm, false);
+        let mut spent = 0;
+        if warm {
+            self.warm_starts += 1;
+            let limited = IpmSettings {
+                max_iter: settings.max_iter.min(WARM_ITERATIONS),
+                ..*settings
+            };
+            let result = self.solve_from(p_diag, q, rows, cones, &limited, true);
+            if matches!(
+                result.status,
+                IpmStatus::Solved | IpmStatus::PrimalInfeasible
+            ) {
+                self.warm = result.status == IpmStatus::Solved;
+                return result;
+            }
+            self.warm_restarts += 1;
+            spent = result.iterations;
+        }
+        let mut result = self.solve_from(p_diag, q, rows, cones, settings, false);
+        self.warm = result.status == IpmStatus::Solved;
+        result.iterations += spent;
+        result
+    }
+
+    /// [`Ipm::solve`] from the cold initial point, or from the current iterates (`warm`).
+    fn solve_from(
+        &mut self,
+        p_diag: &[f64],
+        q: &[f64],
+        rows: &Rows,
+        cones: &Cones,
+        settings: &IpmSettings,
+        warm: bool,
+    ) -> IpmResult {
+        let n = q.len();
+        let me = cones.eq;
+        let mc = rows.len() - me;
         self.resize(n, me, mc, cones.socs.len());
         self.p.clear();
         self.p.extend_from_slice(p_diag);
@@ -623,32 +683,38 @@ impl Ipm {
         let norm_b = rows.b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let norm_q = q.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
 
-        // Initial point: the least-squares solve with W = I, shifted into the cones.
-        self.w.iter_mut().for_each(|v| *v = 1.0);
-        for sc in self.soc.iter_mut() {
-            sc.eta = 1.0;
+        if warm {
+            // The previous solution, its slacks and multipliers moved into the interior.
+            warm_into_cone(&mut self.s, cones);
+            warm_into_cone(&mut self.y, cones);
+        } else {
+            // Initial point: the least-squares solve with W = I, shifted into the cones.
+            self.w.iter_mut().for_each(|v| *v = 1.0);
+            for sc in self.soc.iter_mut() {
+                sc.eta = 1.0;
+            }
+            self.identity_soc_scaling(cones);
+            if !self.factor_kkt(rows, cones) {
+                return self.fail(IpmStatus::NumericalError, 0);
+            }
+            // [P Aₑᵀ Gᵀ; Aₑ 0 0; G 0 −I] (z, yₑ, y) = (−q, bₑ, h): y = Gz − h, s = −y.
+            for j in 0..n {
+                self.rhs[j] = -q[j];
+            }
+            for r in 0..me {
+                self.rhs[n + r] = rows.b[r];
+            }
+            self.b3.copy_from_slice(&rows.b[me..]);
+            self.solve_full(rows, cones, REFINE_STEPS);
+            self.z.copy_from_slice(&self.dz);
+            self.ye.copy_from_slice(&self.dye);
+            for r in 0..mc {
+                self.y[r] = self.dy[r];
+                self.s[r] = -self.dy[r];
+            }
+            shift_into_cone(&mut self.s, cones);
+            shift_into_cone(&mut self.y, cones);
         }
-        self.identity_soc_scaling(cones);
-        if !self.factor_kkt(rows, cones) {
-            return self.fail(IpmStatus::NumericalError, 0);
-        }
-        // [P Aₑᵀ Gᵀ; Aₑ 0 0; G 0 −I] (z, yₑ, y) = (−q, bₑ, h): y = Gz − h, s = −y.
-        for j in 0..n {
-            self.rhs[j] = -q[j];
-        }
-        for r in 0..me {
-            self.rhs[n + r] = rows.b[r];
-        }
-        self.b3.copy_from_slice(&rows.b[me..]);
-        self.solve_full(rows, cones, REFINE_STEPS);
-        self.z.copy_from_slice(&self.dz);
-        self.ye.copy_from_slice(&self.dye);
-        for r in 0..mc {
-            self.y[r] = self.dy[r];
-            self.s[r] = -self.dy[r];
-        }
-        shift_into_cone(&mut self.s, cones);
-        shift_into_cone(&mut self.y, cones);
 
         let mut iter = 0;
         loop {
@@ -1223,6 +1289,26 @@ fn shift_into_cone(x: &mut [f64], cones: &Cones) {
             x[r0] += shift;
             r0 += dim;
         }
+    }
+}
+
+/// Moves `x` (a previous solution's slacks or multipliers) into the interior for a warm start:
+/// nonnegative entries to at least [`WARM_SHIFT`], each cone's first entry to at least
+/// [`WARM_SHIFT`] above the norm of the rest.
+fn warm_into_cone(x: &mut [f64], cones: &Cones) {
+    let ml = cones.nonneg;
+    for v in &mut x[..ml] {
+        *v = v.max(WARM_SHIFT);
+    }
+    let mut r0 = ml;
+    for &dim in &cones.socs {
+        let t: f64 = x[r0 + 1..r0 + dim]
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt();
+        x[r0] = x[r0].max(t + WARM_SHIFT);
+        r0 += dim;
     }
 }
 
