@@ -344,7 +344,7 @@ const REFINE_RATIO: f64 = 5.0;
 /// How far a warm start moves the previous slacks and multipliers into the interior: every
 /// nonnegative entry is raised to at least this, every cone's first entry to at least this above the
 /// norm of the rest.
-const WARM_SHIFT: f64 = 0.1;
+const WARM_SHIFT: f64 = 0.01;
 /// Iterations a warm start may take before the solve starts again from the cold initial point.
 const WARM_ITERATIONS: u32 = 25;
 
