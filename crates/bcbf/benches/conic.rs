@@ -61,14 +61,17 @@ fn bench(c: &mut Criterion) {
         });
     }
     group.finish();
-    // Every program of the run in turn, one persistent solver per structure family.
+    // Every program of the run in turn, one persistent solver per structure family; `ipm_warm`
+    // starts each from the previous program's solution, as the MPC does.
     let mut group = c.benchmark_group("conic/paper_run_mean");
-    for (name, solver) in [
-        ("ipm", ConicSolver::Ipm),
-        ("clarabel", ConicSolver::Clarabel),
+    for (name, solver, warm) in [
+        ("ipm", ConicSolver::Ipm, false),
+        ("ipm_warm", ConicSolver::Ipm, true),
+        ("clarabel", ConicSolver::Clarabel, false),
     ] {
         let mut prog = typical.snapshot();
         prog.set_solver(solver);
+        prog.set_warm_start(warm);
         let mut k = 0;
         group.bench_function(name, |b| {
             b.iter(|| {
