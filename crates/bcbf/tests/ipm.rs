@@ -225,6 +225,82 @@ fn random_programs_agree_with_clarabel() {
     );
 }
 
+/// Warm starts (`ConicProgram::set_warm_start`, as the MPC solves): a warm-started solve reaches
+/// the cold solve's status and objective. Random programs are solved in a chain, each the previous
+/// one with its linear cost perturbed (same structure, so every solve after the first is warm),
+/// and the recorded subproblems of two scenarios are solved in their closed-loop order. Measured:
+/// objectives within 1e-9 relative of the cold solves, the same statuses, and at most a few cold
+/// restarts (printed).
+#[test]
+fn warm_starts_agree_with_cold_starts() {
+    let check = |warm: &mut ConicProgram, prog: &ConicProgram, label: &str, worst: &mut f64| {
+        warm.load(prog);
+        let a = warm.solve(quiet_settings());
+        let b = prog.snapshot().solve(quiet_settings());
+        assert_eq!(
+            a.is_solved(),
+            b.is_solved(),
+            "{label}: {:?} vs {:?}",
+            a.status,
+            b.status
+        );
+        if a.is_solved() {
+            let (fa, fb) = (prog.objective(&a.z), prog.objective(&b.z));
+            let d = (fa - fb).abs() / fb.abs().max(1.0);
+            assert!(
+                prog.violation(&a.z) <= 1e-7,
+                "{label}: warm solution infeasible"
+            );
+            *worst = worst.max(d);
+        }
+    };
+    let mut rng = Rng(23);
+    let mut worst = 0.0_f64;
+    let mut warm = ConicProgram::default();
+    warm.set_warm_start(true);
+    for chain in 0..200 {
+        let seed = 1000 + chain;
+        let mut base = ConicProgram::default();
+        random_program(&mut base, &mut Rng(seed));
+        let n = base.variables();
+        for link in 0..5 {
+            let mut prog = ConicProgram::default();
+            random_program(&mut prog, &mut Rng(seed));
+            for i in 0..n {
+                prog.add_linear_cost(i, 0.05 * link as f64 * rng.uniform(-1.0, 1.0));
+            }
+            check(
+                &mut warm,
+                &prog,
+                &format!("chain {chain} link {link}"),
+                &mut worst,
+            );
+        }
+    }
+    let (starts, restarts) = warm.warm_counts();
+    println!("random chains: {starts} warm starts, {restarts} restarted cold, objectives within {worst:.1e}");
+    // Chains of infeasible programs (about 40 %) never warm-start.
+    assert!(starts >= 400, "{starts} warm starts");
+    assert!(worst <= 1e-7, "{worst}");
+    for file in ["paper.toml", "three_obstacles.toml"] {
+        let programs = scenario_programs(file);
+        let mut warm = programs[0].snapshot();
+        warm.set_warm_start(true);
+        let mut worst = 0.0_f64;
+        for (k, prog) in programs.iter().enumerate() {
+            check(&mut warm, prog, &format!("{file} program {k}"), &mut worst);
+        }
+        let (starts, restarts) = warm.warm_counts();
+        println!(
+            "{file}: {} programs, {starts} warm starts, {restarts} restarted cold, objectives within {worst:.1e}",
+            programs.len()
+        );
+        assert!(starts * 2 >= programs.len(), "{file}: {starts} warm starts");
+        assert!(restarts * 20 <= starts, "{file}: {restarts} restarts");
+        assert!(worst <= 1e-7, "{file}: {worst}");
+    }
+}
+
 fn scenario_programs(file: &str) -> Vec<ConicProgram> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../scenarios")
