@@ -138,6 +138,66 @@ pub struct Cones {
     pub socs: Vec<usize>,
 }
 
+/// A column-major copy of a block of consecutive rows, so that products `Mᵀx` are gathers (one
+/// sum per column) rather than scatters over the rows.
+#[derive(Debug, Default)]
+struct Columns {
+    /// Start of each column in `row`/`val` (`n + 1` entries).
+    ptr: Vec<usize>,
+    /// Row of each entry, relative to the block's first row.
+    row: Vec<usize>,
+    /// Value of each entry.
+    val: Vec<f64>,
+    /// Position in `val` of each entry of the block, in row order.
+    pos: Vec<usize>,
+}
+
+impl Columns {
+    /// Lays out the columns of rows `r0..r1` of a program with `n` variables.
+    fn build(&mut self, n: usize, rows: &Rows, r0: usize, r1: usize) {
+        let (e0, e1) = (rows.ptr[r0], rows.ptr[r1]);
+        self.ptr.clear();
+        self.ptr.resize(n + 1, 0);
+        for &j in &rows.cols[e0..e1] {
+            self.ptr[j + 1] += 1;
+        }
+        for j in 0..n {
+            self.ptr[j + 1] += self.ptr[j];
+        }
+        let mut next = self.ptr[..n].to_vec();
+        self.row.clear();
+        self.row.resize(e1 - e0, 0);
+        self.pos.clear();
+        for r in r0..r1 {
+            for &j in rows.row(r).0 {
+                self.row[next[j]] = r - r0;
+                self.pos.push(next[j]);
+                next[j] += 1;
+            }
+        }
+        self.val.resize(e1 - e0, 0.0);
+    }
+
+    /// Copies the values of rows `r0..` (the block it was built for).
+    fn load(&mut self, rows: &Rows, r0: usize) {
+        let vals = &rows.vals[rows.ptr[r0]..];
+        for (&p, &v) in self.pos.iter().zip(vals) {
+            self.val[p] = v;
+        }
+    }
+
+    /// `(Mᵀx)_j`.
+    #[inline]
+    fn dot(&self, j: usize, x: &[f64]) -> f64 {
+        let (a, e) = (self.ptr[j], self.ptr[j + 1]);
+        self.row[a..e]
+            .iter()
+            .zip(&self.val[a..e])
+            .map(|(&r, &v)| v * x[r])
+            .sum()
+    }
+}
+
 /// The structure a symbolic analysis was made for.
 #[derive(Debug, Default, PartialEq, Eq)]
 struct Structure {
@@ -276,6 +336,9 @@ pub struct Ipm {
     diag_pos: Vec<usize>,
     eq_pos: Vec<usize>,
     template: Vec<f64>,
+    /// Column-major copies of the equality rows `Aₑ` and of the cone rows `G`.
+    eq_cols: Columns,
+    cone_cols: Columns,
     // Iterates and work vectors.
     z: Vec<f64>,
     ye: Vec<f64>,
@@ -304,6 +367,9 @@ pub struct Ipm {
     b30: Vec<f64>,
     rhs0: Vec<f64>,
     ysol: Vec<f64>,
+    /// `G x` of the last solve's `x` (`sol`), and `G dz` of the direction.
+    gsol: Vec<f64>,
+    gdz: Vec<f64>,
     /// Symbolic analyses made.
     pub analyses: usize,
     /// Refinement corrections made (over all solves).
@@ -534,6 +600,8 @@ impl Ipm {
             }
         }
         self.template.resize(total, 0.0);
+        self.eq_cols.build(n, rows, 0, me);
+        self.cone_cols.build(n, rows, me, rows.len());
         self.structure = Structure {
             n,
             cones: cones.clone(),
@@ -570,6 +638,8 @@ impl Ipm {
             &mut self.b3,
             &mut self.b30,
             &mut self.ysol,
+            &mut self.gsol,
+            &mut self.gdz,
         ] {
             v.resize(mc, 0.0);
         }
@@ -619,6 +689,8 @@ impl Ipm {
                 k += 1;
             }
         }
+        self.eq_cols.load(rows, 0);
+        self.cone_cols.load(rows, me);
         let nu = (cones.nonneg + cones.socs.len()) as f64;
         let norm_b = rows.b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let norm_q = q.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
@@ -654,24 +726,19 @@ impl Ipm {
         loop {
             // Residuals.
             for j in 0..n {
-                self.rd[j] = p_diag[j] * self.z[j] + q[j];
+                self.rd[j] = p_diag[j] * self.z[j]
+                    + q[j]
+                    + self.eq_cols.dot(j, &self.ye)
+                    + self.cone_cols.dot(j, &self.y);
             }
             for r in 0..me {
                 let (cols, vals) = rows.row(r);
-                let mut az = 0.0;
-                for (&j, &v) in cols.iter().zip(vals) {
-                    az += v * self.z[j];
-                    self.rd[j] += v * self.ye[r];
-                }
+                let az: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.z[j]).sum();
                 self.re[r] = az - rows.b[r];
             }
             for r in 0..mc {
                 let (cols, vals) = rows.row(me + r);
-                let mut gz = 0.0;
-                for (&j, &v) in cols.iter().zip(vals) {
-                    gz += v * self.z[j];
-                    self.rd[j] += v * self.y[r];
-                }
+                let gz: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.z[j]).sum();
                 self.rp[r] = gz + self.s[r] - rows.b[me + r];
             }
             let xpx: f64 = (0..n).map(|j| p_diag[j] * self.z[j] * self.z[j]).sum();
@@ -924,20 +991,19 @@ impl Ipm {
         let me = cones.eq;
         let mc = self.s.len();
         // Reduced rhs: b₁ + GᵀW² b₃.
+        let n = self.z.len();
         let mut t1 = std::mem::take(&mut self.t1);
         self.apply_w(cones, &self.b3, &mut t1, Scale::W2);
-        self.sol.copy_from_slice(&self.rhs);
-        for (r, &t) in t1.iter().enumerate().take(mc) {
-            let (cols, vals) = rows.row(me + r);
-            for (&j, &v) in cols.iter().zip(vals) {
-                self.sol[j] += v * t;
-            }
+        for j in 0..n {
+            self.sol[j] = self.rhs[j] + self.cone_cols.dot(j, &t1);
         }
+        self.sol[n..].copy_from_slice(&self.rhs[n..]);
         self.env.solve(&mut self.sol, &mut self.work);
         // x_y = W²(G x − b₃).
         for r in 0..mc {
             let (cols, vals) = rows.row(me + r);
             let gx: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.sol[j]).sum();
+            self.gsol[r] = gx;
             t1[r] = gx - self.b3[r];
         }
         let mut ysol = std::mem::take(&mut self.ysol);
@@ -958,6 +1024,10 @@ impl Ipm {
         self.dz.copy_from_slice(&self.sol[..n]);
         self.dye.copy_from_slice(&self.sol[n..]);
         self.dy.copy_from_slice(&self.ysol);
+        self.gdz.copy_from_slice(&self.gsol);
+        if max_refine == 0 {
+            return;
+        }
         let scale = self
             .rhs0
             .iter()
@@ -965,31 +1035,25 @@ impl Ipm {
             .fold(0.0_f64, |a, v| a.max(v.abs()));
         let mut previous = f64::INFINITY;
         // Each pass computes the residual and, unless it stops, one correction.
-        let passes = if max_refine == 0 { 0 } else { max_refine + 1 };
-        for _ in 0..passes {
+        // `G dz` is kept up to date from the solves' `G x` (`gdz`), so a pass gathers `Aₑ dz`,
+        // `Aₑᵀ dyₑ` and `Gᵀ dy` only.
+        for _ in 0..max_refine + 1 {
             // Residuals of the full system into rhs and b3.
             for j in 0..n {
-                self.rhs[j] = self.rhs0[j] - self.p[j] * self.dz[j];
+                self.rhs[j] = self.rhs0[j]
+                    - self.p[j] * self.dz[j]
+                    - self.eq_cols.dot(j, &self.dye)
+                    - self.cone_cols.dot(j, &self.dy);
             }
             for r in 0..me {
                 let (cols, vals) = rows.row(r);
-                let mut az = 0.0;
-                for (&j, &v) in cols.iter().zip(vals) {
-                    az += v * self.dz[j];
-                    self.rhs[j] -= v * self.dye[r];
-                }
+                let az: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.dz[j]).sum();
                 self.rhs[n + r] = self.rhs0[n + r] - az;
             }
             let mut t2 = std::mem::take(&mut self.t2);
             self.apply_w(cones, &self.dy, &mut t2, Scale::Inv2);
             for r in 0..mc {
-                let (cols, vals) = rows.row(me + r);
-                let mut gz = 0.0;
-                for (&j, &v) in cols.iter().zip(vals) {
-                    gz += v * self.dz[j];
-                    self.rhs[j] -= v * self.dy[r];
-                }
-                self.b3[r] = self.b30[r] - (gz - t2[r]);
+                self.b3[r] = self.b30[r] - (self.gdz[r] - t2[r]);
             }
             self.t2 = t2;
             let err = self
@@ -1007,6 +1071,7 @@ impl Ipm {
                 }
                 for r in 0..mc {
                     self.dy[r] -= self.ysol[r];
+                    self.gdz[r] -= self.gsol[r];
                 }
                 break;
             }
@@ -1024,9 +1089,9 @@ impl Ipm {
             }
             for r in 0..mc {
                 self.dy[r] += self.ysol[r];
+                self.gdz[r] += self.gsol[r];
             }
         }
-        self.rhs.copy_from_slice(&self.rhs0);
     }
 
     /// The direction for the complementarity right-hand side `v` (in `self.v`): `dz`, `dyₑ`, `ds`, `dy`.
@@ -1050,9 +1115,7 @@ impl Ipm {
         self.solve_full(rows, cones, max_refine);
         // ds = −r_p − G dz.
         for r in 0..mc {
-            let (cols, vals) = rows.row(me + r);
-            let gdz: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.dz[j]).sum();
-            self.ds[r] = -self.rp[r] - gdz;
+            self.ds[r] = -self.rp[r] - self.gdz[r];
         }
     }
 }
