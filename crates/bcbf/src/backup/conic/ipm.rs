@@ -186,15 +186,22 @@ impl Columns {
         }
     }
 
-    /// `(Mᵀx)_j`.
-    #[inline]
-    fn dot(&self, j: usize, x: &[f64]) -> f64 {
-        let (a, e) = (self.ptr[j], self.ptr[j + 1]);
-        self.row[a..e]
-            .iter()
-            .zip(&self.val[a..e])
-            .map(|(&r, &v)| v * x[r])
-            .sum()
+    /// `out += sign · Mᵀx` (`sign` ±1).
+    fn add_t(&self, x: &[f64], sign: f64, out: &mut [f64]) {
+        for (o, w) in out.iter_mut().zip(self.ptr.windows(2)) {
+            let (rows, vals) = (&self.row[w[0]..w[1]], &self.val[w[0]..w[1]]);
+            let sum: f64 = rows.iter().zip(vals).map(|(&r, &v)| v * x[r]).sum();
+            *o += sign * sum;
+        }
+    }
+}
+
+/// `out[k] = a_{r0 + k} · x` for the rows `r0..r0 + out.len()`.
+fn rows_times(rows: &Rows, r0: usize, x: &[f64], out: &mut [f64]) {
+    let ptr = &rows.ptr[r0..r0 + out.len() + 1];
+    for (o, w) in out.iter_mut().zip(ptr.windows(2)) {
+        let (cols, vals) = (&rows.cols[w[0]..w[1]], &rows.vals[w[0]..w[1]]);
+        *o = cols.iter().zip(vals).map(|(&j, &v)| v * x[j]).sum();
     }
 }
 
@@ -220,6 +227,8 @@ struct Envelope {
     start: Vec<usize>,
     val: Vec<f64>,
     d: Vec<f64>,
+    /// `1 / d`.
+    dinv: Vec<f64>,
     /// The sign each pivot must have (+1 for variables, −1 for equality multipliers).
     sign: Vec<f64>,
 }
@@ -241,36 +250,42 @@ impl Envelope {
 
     /// Factors in place; pivots of the wrong sign or too small are replaced by `±reg`.
     fn factor(&mut self, reg: f64) -> usize {
-        let n = self.first.len();
+        let Envelope {
+            first,
+            start,
+            val,
+            d: diag_d,
+            dinv,
+            sign,
+            ..
+        } = self;
+        let n = first.len();
         let mut bumped = 0;
         for i in 0..n {
-            let (fi, ri) = (self.first[i], self.start[i]);
+            let (fi, ri) = (first[i], start[i]);
+            // Rows before i are final (L, unit diagonal implied); row i holds L D until scaled.
+            let (done, rest) = val.split_at_mut(ri);
+            let row_i = &mut rest[..i - fi + 1];
             for j in fi..i {
-                let (fj, rj) = (self.first[j], self.start[j]);
+                let (fj, rj) = (first[j], start[j]);
                 let k0 = fi.max(fj);
-                let (row_i, row_j) = if rj < ri {
-                    let (lo, hi) = self.val.split_at_mut(ri);
-                    (hi, &lo[rj..])
-                } else {
-                    unreachable!("rows are stored in order")
-                };
-                let a = &row_i[k0 - fi..j - fi];
-                let b = &row_j[k0 - fj..j - fj];
-                let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
-                row_i[j - fi] -= dot;
+                let b = &done[rj + k0 - fj..rj + j - fj];
+                let (a, t) = row_i[k0 - fi..=j - fi].split_at_mut(j - k0);
+                t[0] -= dot(a, b);
             }
-            let mut d = self.val[ri + i - fi];
-            for k in fi..i {
-                let t = self.val[ri + k - fi];
-                let l = t / self.d[k];
-                d -= t * l;
-                self.val[ri + k - fi] = l;
+            let (row, diag) = row_i.split_at_mut(i - fi);
+            let mut d = diag[0];
+            for (t, &dk) in row.iter_mut().zip(&dinv[fi..i]) {
+                let l = *t * dk;
+                d -= *t * l;
+                *t = l;
             }
-            if d * self.sign[i] <= reg {
-                d = self.sign[i] * reg;
+            if d * sign[i] <= reg {
+                d = sign[i] * reg;
                 bumped += 1;
             }
-            self.d[i] = d;
+            diag_d[i] = d;
+            dinv[i] = 1.0 / d;
         }
         bumped
     }
@@ -278,30 +293,37 @@ impl Envelope {
     /// Solves `LDLᵀ x = b` in place (`x` in original order), with `work` of the same length.
     fn solve(&self, x: &mut [f64], work: &mut [f64]) {
         let n = self.first.len();
-        for (i, w) in work.iter_mut().enumerate() {
-            *w = x[self.perm[i]];
+        for (w, &p) in work.iter_mut().zip(&self.perm) {
+            *w = x[p];
         }
         for i in 0..n {
             let (fi, ri) = (self.first[i], self.start[i]);
             let row = &self.val[ri..ri + i - fi];
-            let dot: f64 = row.iter().zip(&work[fi..i]).map(|(l, v)| l * v).sum();
-            work[i] -= dot;
+            let (head, tail) = work[fi..=i].split_at_mut(i - fi);
+            tail[0] -= dot(row, head);
         }
-        for (w, d) in work.iter_mut().zip(&self.d) {
-            *w /= d;
+        for (w, d) in work.iter_mut().zip(&self.dinv) {
+            *w *= d;
         }
         for i in (0..n).rev() {
             let (fi, ri) = (self.first[i], self.start[i]);
-            let xi = work[i];
             let row = &self.val[ri..ri + i - fi];
-            for (v, l) in work[fi..i].iter_mut().zip(row) {
+            let (head, tail) = work[fi..=i].split_at_mut(i - fi);
+            let xi = tail[0];
+            for (v, l) in head.iter_mut().zip(row) {
                 *v -= l * xi;
             }
         }
-        for (i, w) in work.iter().enumerate() {
-            x[self.perm[i]] = *w;
+        for (w, &p) in work.iter().zip(&self.perm) {
+            x[p] = *w;
         }
     }
+}
+
+/// `aᵀb` for slices of one length.
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// Which scaling matrix [`Ipm::apply_w`] applies.
@@ -566,6 +588,7 @@ impl Ipm {
         }
         env.val.resize(total, 0.0);
         env.d.resize(nk, 0.0);
+        env.dinv.resize(nk, 0.0);
         env.sign.clear();
         env.sign.resize(nk, 0.0);
         for (old, &new) in env.iperm.iter().enumerate() {
@@ -725,21 +748,18 @@ impl Ipm {
         let mut iter = 0;
         loop {
             // Residuals.
-            for j in 0..n {
-                self.rd[j] = p_diag[j] * self.z[j]
-                    + q[j]
-                    + self.eq_cols.dot(j, &self.ye)
-                    + self.cone_cols.dot(j, &self.y);
+            for (((rd, &p), &z), &q) in self.rd.iter_mut().zip(p_diag).zip(&self.z).zip(q) {
+                *rd = p * z + q;
             }
-            for r in 0..me {
-                let (cols, vals) = rows.row(r);
-                let az: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.z[j]).sum();
-                self.re[r] = az - rows.b[r];
+            self.eq_cols.add_t(&self.ye, 1.0, &mut self.rd);
+            self.cone_cols.add_t(&self.y, 1.0, &mut self.rd);
+            rows_times(rows, 0, &self.z, &mut self.re);
+            for (re, &b) in self.re.iter_mut().zip(&rows.b) {
+                *re -= b;
             }
-            for r in 0..mc {
-                let (cols, vals) = rows.row(me + r);
-                let gz: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.z[j]).sum();
-                self.rp[r] = gz + self.s[r] - rows.b[me + r];
+            rows_times(rows, me, &self.z, &mut self.rp);
+            for ((rp, &s), &b) in self.rp.iter_mut().zip(&self.s).zip(&rows.b[me..]) {
+                *rp += s - b;
             }
             let xpx: f64 = (0..n).map(|j| p_diag[j] * self.z[j] * self.z[j]).sum();
             let qx: f64 = q.iter().zip(&self.z).map(|(a, b)| a * b).sum();
@@ -890,18 +910,19 @@ impl Ipm {
     /// Assembles `P + GᵀW²G` (+ regularization) and `Aₑ` and factors it.
     fn factor_kkt(&mut self, rows: &Rows, cones: &Cones) -> bool {
         let me = cones.eq;
-        self.env.val.copy_from_slice(&self.template);
+        // Local slices: stores into the envelope then need no reload of the other fields.
+        let val = &mut self.env.val[..];
+        let (pairs, pair_ptr, w) = (&self.pairs[..], &self.pair_ptr[..], &self.w[..]);
+        val.copy_from_slice(&self.template);
         let ml = cones.nonneg;
         for r in 0..ml {
-            let w2 = self.w[r] * self.w[r];
+            let w2 = w[r] * w[r];
             let vals = rows.row(me + r).1;
-            let pos = &self.pairs[self.pair_ptr[r]..self.pair_ptr[r + 1]];
-            let mut k = 0;
+            let mut pos = pairs[pair_ptr[r]..pair_ptr[r + 1]].iter();
             for (a, &va) in vals.iter().enumerate() {
                 let wa = w2 * va;
-                for &vb in &vals[..=a] {
-                    self.env.val[pos[k]] += wa * vb;
-                    k += 1;
+                for (&vb, &p) in vals[..=a].iter().zip(&mut pos) {
+                    val[p] += wa * vb;
                 }
             }
         }
@@ -919,7 +940,7 @@ impl Ipm {
             let mut e = e0;
             for i in 0..dim {
                 let vals = rows.row(me + r0 + i).1;
-                let wi = self.w[r0 + i];
+                let wi = w[r0 + i];
                 let ji = if i == 0 { -1.0 } else { 1.0 };
                 let posr = &self.clique_pos[e..e + vals.len()];
                 for (&pa, &va) in posr.iter().zip(vals) {
@@ -933,12 +954,11 @@ impl Ipm {
                 e += vals.len();
             }
             e0 = e;
-            let pos = &self.pairs[self.pair_ptr[ml + c]..self.pair_ptr[ml + c + 1]];
-            let mut k = 0;
+            let mut pos = pairs[pair_ptr[ml + c]..pair_ptr[ml + c + 1]].iter();
             for a in 0..nc {
-                for b in 0..=a {
-                    self.env.val[pos[k]] += eta2 * (2.0 * u[a] * u[b] + dense[a * nc + b]);
-                    k += 1;
+                let (ua, row) = (2.0 * u[a], &dense[a * nc..=a * nc + a]);
+                for ((&ub, &g), &p) in u[..=a].iter().zip(row).zip(&mut pos) {
+                    val[p] += eta2 * (ua * ub + g);
                 }
             }
             r0 += dim;
@@ -989,22 +1009,17 @@ impl Ipm {
     /// the solution goes to `sol` and `ysol`.
     fn solve_full_once(&mut self, rows: &Rows, cones: &Cones) {
         let me = cones.eq;
-        let mc = self.s.len();
-        // Reduced rhs: b₁ + GᵀW² b₃.
         let n = self.z.len();
+        // Reduced rhs: b₁ + GᵀW² b₃.
         let mut t1 = std::mem::take(&mut self.t1);
         self.apply_w(cones, &self.b3, &mut t1, Scale::W2);
-        for j in 0..n {
-            self.sol[j] = self.rhs[j] + self.cone_cols.dot(j, &t1);
-        }
-        self.sol[n..].copy_from_slice(&self.rhs[n..]);
+        self.sol.copy_from_slice(&self.rhs);
+        self.cone_cols.add_t(&t1, 1.0, &mut self.sol[..n]);
         self.env.solve(&mut self.sol, &mut self.work);
         // x_y = W²(G x − b₃).
-        for r in 0..mc {
-            let (cols, vals) = rows.row(me + r);
-            let gx: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.sol[j]).sum();
-            self.gsol[r] = gx;
-            t1[r] = gx - self.b3[r];
+        rows_times(rows, me, &self.sol, &mut self.gsol);
+        for ((t, &g), &b) in t1.iter_mut().zip(&self.gsol).zip(&self.b3) {
+            *t = g - b;
         }
         let mut ysol = std::mem::take(&mut self.ysol);
         self.apply_w(cones, &t1, &mut ysol, Scale::W2);
@@ -1015,11 +1030,6 @@ impl Ipm {
     /// Solves the full system with iterative refinement; the solution goes to `dz`, `dye`, `dy`.
     fn solve_full(&mut self, rows: &Rows, cones: &Cones, max_refine: usize) {
         let n = self.z.len();
-        let me = cones.eq;
-        let mc = self.s.len();
-        // Keep the right-hand side.
-        self.rhs0.copy_from_slice(&self.rhs);
-        self.b30.copy_from_slice(&self.b3);
         self.solve_full_once(rows, cones);
         self.dz.copy_from_slice(&self.sol[..n]);
         self.dye.copy_from_slice(&self.sol[n..]);
@@ -1028,6 +1038,9 @@ impl Ipm {
         if max_refine == 0 {
             return;
         }
+        // Keep the right-hand side.
+        std::mem::swap(&mut self.rhs0, &mut self.rhs);
+        std::mem::swap(&mut self.b30, &mut self.b3);
         let scale = self
             .rhs0
             .iter()
@@ -1039,21 +1052,20 @@ impl Ipm {
         // `Aₑᵀ dyₑ` and `Gᵀ dy` only.
         for _ in 0..max_refine + 1 {
             // Residuals of the full system into rhs and b3.
-            for j in 0..n {
-                self.rhs[j] = self.rhs0[j]
-                    - self.p[j] * self.dz[j]
-                    - self.eq_cols.dot(j, &self.dye)
-                    - self.cone_cols.dot(j, &self.dy);
+            let (r1, r2) = self.rhs.split_at_mut(n);
+            for (((r, &b), &p), &dz) in r1.iter_mut().zip(&self.rhs0).zip(&self.p).zip(&self.dz) {
+                *r = b - p * dz;
             }
-            for r in 0..me {
-                let (cols, vals) = rows.row(r);
-                let az: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.dz[j]).sum();
-                self.rhs[n + r] = self.rhs0[n + r] - az;
+            self.eq_cols.add_t(&self.dye, -1.0, r1);
+            self.cone_cols.add_t(&self.dy, -1.0, r1);
+            rows_times(rows, 0, &self.dz, r2);
+            for (r, &b) in r2.iter_mut().zip(&self.rhs0[n..]) {
+                *r = b - *r;
             }
             let mut t2 = std::mem::take(&mut self.t2);
             self.apply_w(cones, &self.dy, &mut t2, Scale::Inv2);
-            for r in 0..mc {
-                self.b3[r] = self.b30[r] - (self.gdz[r] - t2[r]);
+            for (((r, &b), &g), &t) in self.b3.iter_mut().zip(&self.b30).zip(&self.gdz).zip(&t2) {
+                *r = b - (g - t);
             }
             self.t2 = t2;
             let err = self
@@ -1063,16 +1075,7 @@ impl Ipm {
                 .fold(0.0_f64, |a, v| a.max(v.abs()));
             if err > previous {
                 // The last correction made it worse: undo it.
-                for j in 0..n {
-                    self.dz[j] -= self.sol[j];
-                }
-                for r in 0..me {
-                    self.dye[r] -= self.sol[n + r];
-                }
-                for r in 0..mc {
-                    self.dy[r] -= self.ysol[r];
-                    self.gdz[r] -= self.gsol[r];
-                }
+                self.add_correction(-1.0);
                 break;
             }
             if err <= REFINE_ABS + REFINE_REL * scale || err > previous / REFINE_RATIO {
@@ -1081,16 +1084,24 @@ impl Ipm {
             previous = err;
             self.refinements += 1;
             self.solve_full_once(rows, cones);
-            for j in 0..n {
-                self.dz[j] += self.sol[j];
-            }
-            for r in 0..me {
-                self.dye[r] += self.sol[n + r];
-            }
-            for r in 0..mc {
-                self.dy[r] += self.ysol[r];
-                self.gdz[r] += self.gsol[r];
-            }
+            self.add_correction(1.0);
+        }
+    }
+
+    /// Adds `sign` (±1) times the last solve (`sol`, `ysol`, `gsol`) to `dz`, `dye`, `dy`, `gdz`.
+    fn add_correction(&mut self, sign: f64) {
+        let n = self.dz.len();
+        for (d, &x) in self.dz.iter_mut().zip(&self.sol[..n]) {
+            *d += sign * x;
+        }
+        for (d, &x) in self.dye.iter_mut().zip(&self.sol[n..]) {
+            *d += sign * x;
+        }
+        for (d, &x) in self.dy.iter_mut().zip(&self.ysol) {
+            *d += sign * x;
+        }
+        for (d, &x) in self.gdz.iter_mut().zip(&self.gsol) {
+            *d += sign * x;
         }
     }
 
@@ -1098,7 +1109,6 @@ impl Ipm {
     fn direction(&mut self, rows: &Rows, cones: &Cones, max_refine: usize) {
         let n = self.z.len();
         let me = cones.eq;
-        let mc = self.s.len();
         // b₁ = −r_d, b₂ = −r_e, b₃ = −r_p − W⁻¹v.
         for j in 0..n {
             self.rhs[j] = -self.rd[j];
@@ -1114,8 +1124,8 @@ impl Ipm {
         self.b3 = b3;
         self.solve_full(rows, cones, max_refine);
         // ds = −r_p − G dz.
-        for r in 0..mc {
-            self.ds[r] = -self.rp[r] - self.gdz[r];
+        for ((ds, &rp), &g) in self.ds.iter_mut().zip(&self.rp).zip(&self.gdz) {
+            *ds = -rp - g;
         }
     }
 }
