@@ -824,7 +824,7 @@ impl Ipm {
             // The predictor only sets σ and the second-order term of the corrector's right-hand
             // side, so it is not refined; the corrector, the step taken, is.
             self.direction(rows, cones, 0);
-            let alpha_a = self.max_step(cones).min(1.0);
+            let alpha_a = self.max_step(cones, 1.0);
             let mut sy_a = 0.0;
             for r in 0..mc {
                 sy_a += (self.s[r] + alpha_a * self.ds[r]) * (self.y[r] + alpha_a * self.dy[r]);
@@ -834,7 +834,8 @@ impl Ipm {
             self.scaled_steps(cones);
             self.corrector_rhs(cones, sigma * mu);
             self.direction(rows, cones, REFINE_STEPS);
-            let alpha = (STEP_FRACTION * self.max_step(cones)).min(1.0);
+            // A bound of 2 > 1 / STEP_FRACTION: any larger step is cut to 1 anyway.
+            let alpha = (STEP_FRACTION * self.max_step(cones, 2.0)).min(1.0);
             if alpha.is_nan() || alpha <= 0.0 || !alpha.is_finite() {
                 return self.fail(IpmStatus::NumericalError, iter);
             }
@@ -1131,20 +1132,34 @@ impl Ipm {
 }
 
 impl Ipm {
-    /// The largest step `α` keeping `s + α ds` and `y + α dy` in the cones (capped at 1e30).
-    fn max_step(&self, cones: &Cones) -> f64 {
+    /// The largest step `α ≤ limit` keeping `s + α ds` and `y + α dy` in the cones. A cone that
+    /// still holds `x + α dx` at the current bound `α` cannot lower it (the feasible steps of a
+    /// convex cone form an interval), so its boundary is computed only when it does not.
+    fn max_step(&self, cones: &Cones, limit: f64) -> f64 {
         let ml = cones.nonneg;
-        let mut alpha = 1e30_f64;
+        let mut alpha = limit;
         for (x, dx) in [(&self.s, &self.ds), (&self.y, &self.dy)] {
-            for r in 0..ml {
-                if dx[r] < 0.0 {
-                    alpha = alpha.min(-x[r] / dx[r]);
+            for (&x, &dx) in x[..ml].iter().zip(&dx[..ml]) {
+                if x + alpha * dx < 0.0 {
+                    alpha = -x / dx;
                 }
             }
             let mut r0 = ml;
             for &dim in &cones.socs {
-                alpha = alpha.min(soc_step(&x[r0..r0 + dim], &dx[r0..r0 + dim]));
+                let (xc, dc) = (&x[r0..r0 + dim], &dx[r0..r0 + dim]);
                 r0 += dim;
+                let t = xc[0] + alpha * dc[0];
+                if t > 0.0 {
+                    let rest: f64 = xc[1..]
+                        .iter()
+                        .zip(&dc[1..])
+                        .map(|(&a, &b)| (a + alpha * b) * (a + alpha * b))
+                        .sum();
+                    if t * t > rest {
+                        continue;
+                    }
+                }
+                alpha = alpha.min(soc_step(xc, dc));
             }
         }
         alpha
