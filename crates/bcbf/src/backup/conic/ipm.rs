@@ -358,9 +358,11 @@ pub struct Ipm {
     diag_pos: Vec<usize>,
     eq_pos: Vec<usize>,
     template: Vec<f64>,
-    /// Column-major copies of the equality rows `Aₑ` and of the cone rows `G`.
-    eq_cols: Columns,
+    /// Column-major copies of all rows `A` and of the cone rows `G`.
+    all_cols: Columns,
     cone_cols: Columns,
+    /// A multiplier for all rows, `(yₑ, y)` stacked, for products with `Aᵀ`.
+    stacked: Vec<f64>,
     // Iterates and work vectors.
     z: Vec<f64>,
     ye: Vec<f64>,
@@ -623,7 +625,7 @@ impl Ipm {
             }
         }
         self.template.resize(total, 0.0);
-        self.eq_cols.build(n, rows, 0, me);
+        self.all_cols.build(n, rows, 0, rows.len());
         self.cone_cols.build(n, rows, me, rows.len());
         self.structure = Structure {
             n,
@@ -712,7 +714,8 @@ impl Ipm {
                 k += 1;
             }
         }
-        self.eq_cols.load(rows, 0);
+        self.all_cols.load(rows, 0);
+        self.stacked.resize(me + mc, 0.0);
         self.cone_cols.load(rows, me);
         let nu = (cones.nonneg + cones.socs.len()) as f64;
         let norm_b = rows.b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
@@ -751,8 +754,9 @@ impl Ipm {
             for (((rd, &p), &z), &q) in self.rd.iter_mut().zip(p_diag).zip(&self.z).zip(q) {
                 *rd = p * z + q;
             }
-            self.eq_cols.add_t(&self.ye, 1.0, &mut self.rd);
-            self.cone_cols.add_t(&self.y, 1.0, &mut self.rd);
+            self.stacked[..me].copy_from_slice(&self.ye);
+            self.stacked[me..].copy_from_slice(&self.y);
+            self.all_cols.add_t(&self.stacked, 1.0, &mut self.rd);
             rows_times(rows, 0, &self.z, &mut self.re);
             for (re, &b) in self.re.iter_mut().zip(&rows.b) {
                 *re -= b;
@@ -1057,8 +1061,9 @@ impl Ipm {
             for (((r, &b), &p), &dz) in r1.iter_mut().zip(&self.rhs0).zip(&self.p).zip(&self.dz) {
                 *r = b - p * dz;
             }
-            self.eq_cols.add_t(&self.dye, -1.0, r1);
-            self.cone_cols.add_t(&self.dy, -1.0, r1);
+            self.stacked[..self.dye.len()].copy_from_slice(&self.dye);
+            self.stacked[self.dye.len()..].copy_from_slice(&self.dy);
+            self.all_cols.add_t(&self.stacked, -1.0, r1);
             rows_times(rows, 0, &self.dz, r2);
             for (r, &b) in r2.iter_mut().zip(&self.rhs0[n..]) {
                 *r = b - *r;
