@@ -822,17 +822,17 @@ impl Ipm {
                 return self.fail(IpmStatus::NumericalError, iter);
             }
             // Predictor: v = −λ.
-            for r in 0..mc {
-                self.v[r] = -self.lam[r];
+            for (v, &l) in self.v.iter_mut().zip(&self.lam) {
+                *v = -l;
             }
             // The predictor only sets σ and the second-order term of the corrector's right-hand
             // side, so it is not refined; the corrector, the step taken, is.
             self.direction(rows, cones, 0);
             let alpha_a = self.max_step(cones, 1.0);
-            let mut sy_a = 0.0;
-            for r in 0..mc {
-                sy_a += (self.s[r] + alpha_a * self.ds[r]) * (self.y[r] + alpha_a * self.dy[r]);
-            }
+            let sy_a: f64 = (self.s.iter().zip(&self.ds))
+                .zip(self.y.iter().zip(&self.dy))
+                .map(|((&s, &ds), (&y, &dy))| (s + alpha_a * ds) * (y + alpha_a * dy))
+                .sum();
             let sigma = (sy_a / sy).clamp(0.0, 1.0).powi(3);
             // Corrector: λ ∘ v = −(λ∘λ + (W ds_a)∘(W⁻¹ dy_a) − σμ e).
             self.scaled_steps(cones);
@@ -843,15 +843,15 @@ impl Ipm {
             if alpha.is_nan() || alpha <= 0.0 || !alpha.is_finite() {
                 return self.fail(IpmStatus::NumericalError, iter);
             }
-            for j in 0..n {
-                self.z[j] += alpha * self.dz[j];
-            }
-            for r in 0..me {
-                self.ye[r] += alpha * self.dye[r];
-            }
-            for r in 0..mc {
-                self.s[r] += alpha * self.ds[r];
-                self.y[r] += alpha * self.dy[r];
+            for (x, dx) in [
+                (&mut self.z, &self.dz),
+                (&mut self.ye, &self.dye),
+                (&mut self.s, &self.ds),
+                (&mut self.y, &self.dy),
+            ] {
+                for (x, &d) in x.iter_mut().zip(dx) {
+                    *x += alpha * d;
+                }
             }
             if self.z.iter().any(|v| !v.is_finite()) {
                 return self.fail(IpmStatus::NumericalError, iter);
@@ -878,13 +878,15 @@ impl Ipm {
     /// Nesterov–Todd scalings and λ = W s; `w` holds √(y/s) for nonnegative rows and w̄ per SOC.
     fn scale(&mut self, cones: &Cones) -> bool {
         let ml = cones.nonneg;
-        for r in 0..ml {
-            let (s, y) = (self.s[r], self.y[r]);
+        for (((w, lam), &s), &y) in (self.w[..ml].iter_mut().zip(&mut self.lam[..ml]))
+            .zip(&self.s)
+            .zip(&self.y)
+        {
             if !(s > 0.0 && y > 0.0) {
                 return false;
             }
-            self.w[r] = (y / s).sqrt();
-            self.lam[r] = (s * y).sqrt();
+            *w = (y / s).sqrt();
+            *lam = (s * y).sqrt();
         }
         let mut r0 = ml;
         for (c, &dim) in cones.socs.iter().enumerate() {
@@ -1113,14 +1115,9 @@ impl Ipm {
 
     /// The direction for the complementarity right-hand side `v` (in `self.v`): `dz`, `dyₑ`, `ds`, `dy`.
     fn direction(&mut self, rows: &Rows, cones: &Cones, max_refine: usize) {
-        let n = self.z.len();
-        let me = cones.eq;
         // b₁ = −r_d, b₂ = −r_e, b₃ = −r_p − W⁻¹v.
-        for j in 0..n {
-            self.rhs[j] = -self.rd[j];
-        }
-        for r in 0..me {
-            self.rhs[n + r] = -self.re[r];
+        for (b, &r) in self.rhs.iter_mut().zip(self.rd.iter().chain(&self.re)) {
+            *b = -r;
         }
         let mut b3 = std::mem::take(&mut self.b3);
         self.apply_w(cones, &self.v, &mut b3, Scale::Inv);
@@ -1173,9 +1170,12 @@ impl Ipm {
     /// `t1 = W ds`, `t2 = W⁻¹ dy` (the scaled affine steps).
     fn scaled_steps(&mut self, cones: &Cones) {
         let ml = cones.nonneg;
-        for r in 0..ml {
-            self.t1[r] = self.w[r] * self.ds[r];
-            self.t2[r] = self.dy[r] / self.w[r];
+        for (((t1, t2), &w), (&ds, &dy)) in (self.t1[..ml].iter_mut().zip(&mut self.t2[..ml]))
+            .zip(&self.w)
+            .zip(self.ds.iter().zip(&self.dy))
+        {
+            *t1 = w * ds;
+            *t2 = dy / w;
         }
         let mut r0 = ml;
         for (c, &dim) in cones.socs.iter().enumerate() {
@@ -1202,9 +1202,10 @@ impl Ipm {
     /// `v = −λ + λ \ (σμ e − t1 ∘ t2)`.
     fn corrector_rhs(&mut self, cones: &Cones, sigma_mu: f64) {
         let ml = cones.nonneg;
-        for r in 0..ml {
-            let lam = self.lam[r];
-            self.v[r] = -lam + (sigma_mu - self.t1[r] * self.t2[r]) / lam;
+        for ((v, &lam), (&a, &b)) in
+            (self.v[..ml].iter_mut().zip(&self.lam)).zip(self.t1.iter().zip(&self.t2))
+        {
+            *v = -lam + (sigma_mu - a * b) / lam;
         }
         let mut r0 = ml;
         for &dim in &cones.socs {
