@@ -142,6 +142,73 @@ pub struct Cones {
     pub socs: Vec<usize>,
 }
 
+/// A column-major copy of a block of consecutive rows, so that products `Mᵀx` are gathers (one
+/// sum per column) rather than scatters over the rows.
+#[derive(Debug, Default)]
+struct Columns {
+    /// Start of each column in `row`/`val` (`n + 1` entries).
+    ptr: Vec<usize>,
+    /// Row of each entry, relative to the block's first row.
+    row: Vec<usize>,
+    /// Value of each entry.
+    val: Vec<f64>,
+    /// Position in `val` of each entry of the block, in row order.
+    pos: Vec<usize>,
+}
+
+impl Columns {
+    /// Lays out the columns of rows `r0..r1` of a program with `n` variables.
+    fn build(&mut self, n: usize, rows: &Rows, r0: usize, r1: usize) {
+        let (e0, e1) = (rows.ptr[r0], rows.ptr[r1]);
+        self.ptr.clear();
+        self.ptr.resize(n + 1, 0);
+        for &j in &rows.cols[e0..e1] {
+            self.ptr[j + 1] += 1;
+        }
+        for j in 0..n {
+            self.ptr[j + 1] += self.ptr[j];
+        }
+        let mut next = self.ptr[..n].to_vec();
+        self.row.clear();
+        self.row.resize(e1 - e0, 0);
+        self.pos.clear();
+        for r in r0..r1 {
+            for &j in rows.row(r).0 {
+                self.row[next[j]] = r - r0;
+                self.pos.push(next[j]);
+                next[j] += 1;
+            }
+        }
+        self.val.resize(e1 - e0, 0.0);
+    }
+
+    /// Copies the values of rows `r0..` (the block it was built for).
+    fn load(&mut self, rows: &Rows, r0: usize) {
+        let vals = &rows.vals[rows.ptr[r0]..];
+        for (&p, &v) in self.pos.iter().zip(vals) {
+            self.val[p] = v;
+        }
+    }
+
+    /// `out += sign · Mᵀx` (`sign` ±1).
+    fn add_t(&self, x: &[f64], sign: f64, out: &mut [f64]) {
+        for (o, w) in out.iter_mut().zip(self.ptr.windows(2)) {
+            let (rows, vals) = (&self.row[w[0]..w[1]], &self.val[w[0]..w[1]]);
+            let sum: f64 = rows.iter().zip(vals).map(|(&r, &v)| v * x[r]).sum();
+            *o += sign * sum;
+        }
+    }
+}
+
+/// `out[k] = a_{r0 + k} · x` for the rows `r0..r0 + out.len()`.
+fn rows_times(rows: &Rows, r0: usize, x: &[f64], out: &mut [f64]) {
+    let ptr = &rows.ptr[r0..r0 + out.len() + 1];
+    for (o, w) in out.iter_mut().zip(ptr.windows(2)) {
+        let (cols, vals) = (&rows.cols[w[0]..w[1]], &rows.vals[w[0]..w[1]]);
+        *o = cols.iter().zip(vals).map(|(&j, &v)| v * x[j]).sum();
+    }
+}
+
 /// The structure a symbolic analysis was made for.
 #[derive(Debug, Default, PartialEq, Eq)]
 struct Structure {
@@ -164,6 +231,8 @@ struct Envelope {
     start: Vec<usize>,
     val: Vec<f64>,
     d: Vec<f64>,
+    /// `1 / d`.
+    dinv: Vec<f64>,
     /// The sign each pivot must have (+1 for variables, −1 for equality multipliers).
     sign: Vec<f64>,
 }
@@ -185,36 +254,42 @@ impl Envelope {
 
     /// Factors in place; pivots of the wrong sign or too small are replaced by `±reg`.
     fn factor(&mut self, reg: f64) -> usize {
-        let n = self.first.len();
+        let Envelope {
+            first,
+            start,
+            val,
+            d: diag_d,
+            dinv,
+            sign,
+            ..
+        } = self;
+        let n = first.len();
         let mut bumped = 0;
         for i in 0..n {
-            let (fi, ri) = (self.first[i], self.start[i]);
+            let (fi, ri) = (first[i], start[i]);
+            // Rows before i are final (L, unit diagonal implied); row i holds L D until scaled.
+            let (done, rest) = val.split_at_mut(ri);
+            let row_i = &mut rest[..i - fi + 1];
             for j in fi..i {
-                let (fj, rj) = (self.first[j], self.start[j]);
+                let (fj, rj) = (first[j], start[j]);
                 let k0 = fi.max(fj);
-                let (row_i, row_j) = if rj < ri {
-                    let (lo, hi) = self.val.split_at_mut(ri);
-                    (hi, &lo[rj..])
-                } else {
-                    unreachable!("rows are stored in order")
-                };
-                let a = &row_i[k0 - fi..j - fi];
-                let b = &row_j[k0 - fj..j - fj];
-                let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
-                row_i[j - fi] -= dot;
+                let b = &done[rj + k0 - fj..rj + j - fj];
+                let (a, t) = row_i[k0 - fi..=j - fi].split_at_mut(j - k0);
+                t[0] -= dot(a, b);
             }
-            let mut d = self.val[ri + i - fi];
-            for k in fi..i {
-                let t = self.val[ri + k - fi];
-                let l = t / self.d[k];
-                d -= t * l;
-                self.val[ri + k - fi] = l;
+            let (row, diag) = row_i.split_at_mut(i - fi);
+            let mut d = diag[0];
+            for (t, &dk) in row.iter_mut().zip(&dinv[fi..i]) {
+                let l = *t * dk;
+                d -= *t * l;
+                *t = l;
             }
-            if d * self.sign[i] <= reg {
-                d = self.sign[i] * reg;
+            if d * sign[i] <= reg {
+                d = sign[i] * reg;
                 bumped += 1;
             }
-            self.d[i] = d;
+            diag_d[i] = d;
+            dinv[i] = 1.0 / d;
         }
         bumped
     }
@@ -222,30 +297,37 @@ impl Envelope {
     /// Solves `LDLᵀ x = b` in place (`x` in original order), with `work` of the same length.
     fn solve(&self, x: &mut [f64], work: &mut [f64]) {
         let n = self.first.len();
-        for (i, w) in work.iter_mut().enumerate() {
-            *w = x[self.perm[i]];
+        for (w, &p) in work.iter_mut().zip(&self.perm) {
+            *w = x[p];
         }
         for i in 0..n {
             let (fi, ri) = (self.first[i], self.start[i]);
             let row = &self.val[ri..ri + i - fi];
-            let dot: f64 = row.iter().zip(&work[fi..i]).map(|(l, v)| l * v).sum();
-            work[i] -= dot;
+            let (head, tail) = work[fi..=i].split_at_mut(i - fi);
+            tail[0] -= dot(row, head);
         }
-        for (w, d) in work.iter_mut().zip(&self.d) {
-            *w /= d;
+        for (w, d) in work.iter_mut().zip(&self.dinv) {
+            *w *= d;
         }
         for i in (0..n).rev() {
             let (fi, ri) = (self.first[i], self.start[i]);
-            let xi = work[i];
             let row = &self.val[ri..ri + i - fi];
-            for (v, l) in work[fi..i].iter_mut().zip(row) {
+            let (head, tail) = work[fi..=i].split_at_mut(i - fi);
+            let xi = tail[0];
+            for (v, l) in head.iter_mut().zip(row) {
                 *v -= l * xi;
             }
         }
-        for (i, w) in work.iter().enumerate() {
-            x[self.perm[i]] = *w;
+        for (w, &p) in work.iter().zip(&self.perm) {
+            x[p] = *w;
         }
     }
+}
+
+/// `aᵀb` for slices of one length.
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// Which scaling matrix [`Ipm::apply_w`] applies.
@@ -280,6 +362,11 @@ pub struct Ipm {
     diag_pos: Vec<usize>,
     eq_pos: Vec<usize>,
     template: Vec<f64>,
+    /// Column-major copies of all rows `A` and of the cone rows `G`.
+    all_cols: Columns,
+    cone_cols: Columns,
+    /// A multiplier for all rows, `(yₑ, y)` stacked, for products with `Aᵀ`.
+    stacked: Vec<f64>,
     // Iterates and work vectors.
     z: Vec<f64>,
     ye: Vec<f64>,
@@ -308,9 +395,12 @@ pub struct Ipm {
     b30: Vec<f64>,
     rhs0: Vec<f64>,
     ysol: Vec<f64>,
+    /// `G x` of the last solve's `x` (`sol`), and `G dz` of the direction.
+    gsol: Vec<f64>,
+    gdz: Vec<f64>,
     /// Whether the iterates hold the solution of the last solve, of the current structure.
     warm: bool,
-    /// Solves started from the previous solution, and those of them that had to start again cold.
+    /// Solves started from the previous solution.
     pub warm_starts: usize,
     /// Warm starts that did not finish within [`WARM_ITERATIONS`] and were solved again cold.
     pub warm_restarts: usize,
@@ -516,6 +606,7 @@ impl Ipm {
         }
         env.val.resize(total, 0.0);
         env.d.resize(nk, 0.0);
+        env.dinv.resize(nk, 0.0);
         env.sign.clear();
         env.sign.resize(nk, 0.0);
         for (old, &new) in env.iperm.iter().enumerate() {
@@ -550,6 +641,8 @@ impl Ipm {
             }
         }
         self.template.resize(total, 0.0);
+        self.all_cols.build(n, rows, 0, rows.len());
+        self.cone_cols.build(n, rows, me, rows.len());
         self.structure = Structure {
             n,
             cones: cones.clone(),
@@ -586,6 +679,8 @@ impl Ipm {
             &mut self.b3,
             &mut self.b30,
             &mut self.ysol,
+            &mut self.gsol,
+            &mut self.gdz,
         ] {
             v.resize(mc, 0.0);
         }
@@ -679,6 +774,9 @@ impl Ipm {
                 k += 1;
             }
         }
+        self.all_cols.load(rows, 0);
+        self.stacked.resize(me + mc, 0.0);
+        self.cone_cols.load(rows, me);
         let nu = (cones.nonneg + cones.socs.len()) as f64;
         let norm_b = rows.b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let norm_q = q.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
@@ -719,26 +817,19 @@ impl Ipm {
         let mut iter = 0;
         loop {
             // Residuals.
-            for j in 0..n {
-                self.rd[j] = p_diag[j] * self.z[j] + q[j];
+            for (((rd, &p), &z), &q) in self.rd.iter_mut().zip(p_diag).zip(&self.z).zip(q) {
+                *rd = p * z + q;
             }
-            for r in 0..me {
-                let (cols, vals) = rows.row(r);
-                let mut az = 0.0;
-                for (&j, &v) in cols.iter().zip(vals) {
-                    az += v * self.z[j];
-                    self.rd[j] += v * self.ye[r];
-                }
-                self.re[r] = az - rows.b[r];
+            self.stacked[..me].copy_from_slice(&self.ye);
+            self.stacked[me..].copy_from_slice(&self.y);
+            self.all_cols.add_t(&self.stacked, 1.0, &mut self.rd);
+            rows_times(rows, 0, &self.z, &mut self.re);
+            for (re, &b) in self.re.iter_mut().zip(&rows.b) {
+                *re -= b;
             }
-            for r in 0..mc {
-                let (cols, vals) = rows.row(me + r);
-                let mut gz = 0.0;
-                for (&j, &v) in cols.iter().zip(vals) {
-                    gz += v * self.z[j];
-                    self.rd[j] += v * self.y[r];
-                }
-                self.rp[r] = gz + self.s[r] - rows.b[me + r];
+            rows_times(rows, me, &self.z, &mut self.rp);
+            for ((rp, &s), &b) in self.rp.iter_mut().zip(&self.s).zip(&rows.b[me..]) {
+                *rp += s - b;
             }
             let xpx: f64 = (0..n).map(|j| p_diag[j] * self.z[j] * self.z[j]).sum();
             let qx: f64 = q.iter().zip(&self.z).map(|(a, b)| a * b).sum();
@@ -797,35 +888,36 @@ impl Ipm {
                 return self.fail(IpmStatus::NumericalError, iter);
             }
             // Predictor: v = −λ.
-            for r in 0..mc {
-                self.v[r] = -self.lam[r];
+            for (v, &l) in self.v.iter_mut().zip(&self.lam) {
+                *v = -l;
             }
             // The predictor only sets σ and the second-order term of the corrector's right-hand
             // side, so it is not refined; the corrector, the step taken, is.
             self.direction(rows, cones, 0);
-            let alpha_a = self.max_step(cones).min(1.0);
-            let mut sy_a = 0.0;
-            for r in 0..mc {
-                sy_a += (self.s[r] + alpha_a * self.ds[r]) * (self.y[r] + alpha_a * self.dy[r]);
-            }
+            let alpha_a = self.max_step(cones, 1.0);
+            let sy_a: f64 = (self.s.iter().zip(&self.ds))
+                .zip(self.y.iter().zip(&self.dy))
+                .map(|((&s, &ds), (&y, &dy))| (s + alpha_a * ds) * (y + alpha_a * dy))
+                .sum();
             let sigma = (sy_a / sy).clamp(0.0, 1.0).powi(3);
             // Corrector: λ ∘ v = −(λ∘λ + (W ds_a)∘(W⁻¹ dy_a) − σμ e).
             self.scaled_steps(cones);
             self.corrector_rhs(cones, sigma * mu);
             self.direction(rows, cones, REFINE_STEPS);
-            let alpha = (STEP_FRACTION * self.max_step(cones)).min(1.0);
+            // A bound of 2 > 1 / STEP_FRACTION: any larger step is cut to 1 anyway.
+            let alpha = (STEP_FRACTION * self.max_step(cones, 2.0)).min(1.0);
             if alpha.is_nan() || alpha <= 0.0 || !alpha.is_finite() {
                 return self.fail(IpmStatus::NumericalError, iter);
             }
-            for j in 0..n {
-                self.z[j] += alpha * self.dz[j];
-            }
-            for r in 0..me {
-                self.ye[r] += alpha * self.dye[r];
-            }
-            for r in 0..mc {
-                self.s[r] += alpha * self.ds[r];
-                self.y[r] += alpha * self.dy[r];
+            for (x, dx) in [
+                (&mut self.z, &self.dz),
+                (&mut self.ye, &self.dye),
+                (&mut self.s, &self.ds),
+                (&mut self.y, &self.dy),
+            ] {
+                for (x, &d) in x.iter_mut().zip(dx) {
+                    *x += alpha * d;
+                }
             }
             if self.z.iter().any(|v| !v.is_finite()) {
                 return self.fail(IpmStatus::NumericalError, iter);
@@ -852,13 +944,15 @@ impl Ipm {
     /// Nesterov–Todd scalings and λ = W s; `w` holds √(y/s) for nonnegative rows and w̄ per SOC.
     fn scale(&mut self, cones: &Cones) -> bool {
         let ml = cones.nonneg;
-        for r in 0..ml {
-            let (s, y) = (self.s[r], self.y[r]);
+        for (((w, lam), &s), &y) in (self.w[..ml].iter_mut().zip(&mut self.lam[..ml]))
+            .zip(&self.s)
+            .zip(&self.y)
+        {
             if !(s > 0.0 && y > 0.0) {
                 return false;
             }
-            self.w[r] = (y / s).sqrt();
-            self.lam[r] = (s * y).sqrt();
+            *w = (y / s).sqrt();
+            *lam = (s * y).sqrt();
         }
         let mut r0 = ml;
         for (c, &dim) in cones.socs.iter().enumerate() {
@@ -889,18 +983,19 @@ impl Ipm {
     /// Assembles `P + GᵀW²G` (+ regularization) and `Aₑ` and factors it.
     fn factor_kkt(&mut self, rows: &Rows, cones: &Cones) -> bool {
         let me = cones.eq;
-        self.env.val.copy_from_slice(&self.template);
+        // Local slices: stores into the envelope then need no reload of the other fields.
+        let val = &mut self.env.val[..];
+        let (pairs, pair_ptr, w) = (&self.pairs[..], &self.pair_ptr[..], &self.w[..]);
+        val.copy_from_slice(&self.template);
         let ml = cones.nonneg;
         for r in 0..ml {
-            let w2 = self.w[r] * self.w[r];
+            let w2 = w[r] * w[r];
             let vals = rows.row(me + r).1;
-            let pos = &self.pairs[self.pair_ptr[r]..self.pair_ptr[r + 1]];
-            let mut k = 0;
+            let mut pos = pairs[pair_ptr[r]..pair_ptr[r + 1]].iter();
             for (a, &va) in vals.iter().enumerate() {
                 let wa = w2 * va;
-                for &vb in &vals[..=a] {
-                    self.env.val[pos[k]] += wa * vb;
-                    k += 1;
+                for (&vb, &p) in vals[..=a].iter().zip(&mut pos) {
+                    val[p] += wa * vb;
                 }
             }
         }
@@ -918,7 +1013,7 @@ impl Ipm {
             let mut e = e0;
             for i in 0..dim {
                 let vals = rows.row(me + r0 + i).1;
-                let wi = self.w[r0 + i];
+                let wi = w[r0 + i];
                 let ji = if i == 0 { -1.0 } else { 1.0 };
                 let posr = &self.clique_pos[e..e + vals.len()];
                 for (&pa, &va) in posr.iter().zip(vals) {
@@ -932,12 +1027,11 @@ impl Ipm {
                 e += vals.len();
             }
             e0 = e;
-            let pos = &self.pairs[self.pair_ptr[ml + c]..self.pair_ptr[ml + c + 1]];
-            let mut k = 0;
+            let mut pos = pairs[pair_ptr[ml + c]..pair_ptr[ml + c + 1]].iter();
             for a in 0..nc {
-                for b in 0..=a {
-                    self.env.val[pos[k]] += eta2 * (2.0 * u[a] * u[b] + dense[a * nc + b]);
-                    k += 1;
+                let (ua, row) = (2.0 * u[a], &dense[a * nc..=a * nc + a]);
+                for ((&ub, &g), &p) in u[..=a].iter().zip(row).zip(&mut pos) {
+                    val[p] += eta2 * (ua * ub + g);
                 }
             }
             r0 += dim;
@@ -988,23 +1082,17 @@ impl Ipm {
     /// the solution goes to `sol` and `ysol`.
     fn solve_full_once(&mut self, rows: &Rows, cones: &Cones) {
         let me = cones.eq;
-        let mc = self.s.len();
+        let n = self.z.len();
         // Reduced rhs: b₁ + GᵀW² b₃.
         let mut t1 = std::mem::take(&mut self.t1);
         self.apply_w(cones, &self.b3, &mut t1, Scale::W2);
         self.sol.copy_from_slice(&self.rhs);
-        for (r, &t) in t1.iter().enumerate().take(mc) {
-            let (cols, vals) = rows.row(me + r);
-            for (&j, &v) in cols.iter().zip(vals) {
-                self.sol[j] += v * t;
-            }
-        }
+        self.cone_cols.add_t(&t1, 1.0, &mut self.sol[..n]);
         self.env.solve(&mut self.sol, &mut self.work);
         // x_y = W²(G x − b₃).
-        for r in 0..mc {
-            let (cols, vals) = rows.row(me + r);
-            let gx: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.sol[j]).sum();
-            t1[r] = gx - self.b3[r];
+        rows_times(rows, me, &self.sol, &mut self.gsol);
+        for ((t, &g), &b) in t1.iter_mut().zip(&self.gsol).zip(&self.b3) {
+            *t = g - b;
         }
         let mut ysol = std::mem::take(&mut self.ysol);
         self.apply_w(cones, &t1, &mut ysol, Scale::W2);
@@ -1015,15 +1103,17 @@ impl Ipm {
     /// Solves the full system with iterative refinement; the solution goes to `dz`, `dye`, `dy`.
     fn solve_full(&mut self, rows: &Rows, cones: &Cones, max_refine: usize) {
         let n = self.z.len();
-        let me = cones.eq;
-        let mc = self.s.len();
-        // Keep the right-hand side.
-        self.rhs0.copy_from_slice(&self.rhs);
-        self.b30.copy_from_slice(&self.b3);
         self.solve_full_once(rows, cones);
         self.dz.copy_from_slice(&self.sol[..n]);
         self.dye.copy_from_slice(&self.sol[n..]);
         self.dy.copy_from_slice(&self.ysol);
+        self.gdz.copy_from_slice(&self.gsol);
+        if max_refine == 0 {
+            return;
+        }
+        // Keep the right-hand side.
+        std::mem::swap(&mut self.rhs0, &mut self.rhs);
+        std::mem::swap(&mut self.b30, &mut self.b3);
         let scale = self
             .rhs0
             .iter()
@@ -1031,31 +1121,25 @@ impl Ipm {
             .fold(0.0_f64, |a, v| a.max(v.abs()));
         let mut previous = f64::INFINITY;
         // Each pass computes the residual and, unless it stops, one correction.
-        let passes = if max_refine == 0 { 0 } else { max_refine + 1 };
-        for _ in 0..passes {
+        // `G dz` is kept up to date from the solves' `G x` (`gdz`), so a pass gathers `Aₑ dz`,
+        // `Aₑᵀ dyₑ` and `Gᵀ dy` only.
+        for _ in 0..max_refine + 1 {
             // Residuals of the full system into rhs and b3.
-            for j in 0..n {
-                self.rhs[j] = self.rhs0[j] - self.p[j] * self.dz[j];
+            let (r1, r2) = self.rhs.split_at_mut(n);
+            for (((r, &b), &p), &dz) in r1.iter_mut().zip(&self.rhs0).zip(&self.p).zip(&self.dz) {
+                *r = b - p * dz;
             }
-            for r in 0..me {
-                let (cols, vals) = rows.row(r);
-                let mut az = 0.0;
-                for (&j, &v) in cols.iter().zip(vals) {
-                    az += v * self.dz[j];
-                    self.rhs[j] -= v * self.dye[r];
-                }
-                self.rhs[n + r] = self.rhs0[n + r] - az;
+            self.stacked[..self.dye.len()].copy_from_slice(&self.dye);
+            self.stacked[self.dye.len()..].copy_from_slice(&self.dy);
+            self.all_cols.add_t(&self.stacked, -1.0, r1);
+            rows_times(rows, 0, &self.dz, r2);
+            for (r, &b) in r2.iter_mut().zip(&self.rhs0[n..]) {
+                *r = b - *r;
             }
             let mut t2 = std::mem::take(&mut self.t2);
             self.apply_w(cones, &self.dy, &mut t2, Scale::Inv2);
-            for r in 0..mc {
-                let (cols, vals) = rows.row(me + r);
-                let mut gz = 0.0;
-                for (&j, &v) in cols.iter().zip(vals) {
-                    gz += v * self.dz[j];
-                    self.rhs[j] -= v * self.dy[r];
-                }
-                self.b3[r] = self.b30[r] - (gz - t2[r]);
+            for (((r, &b), &g), &t) in self.b3.iter_mut().zip(&self.b30).zip(&self.gdz).zip(&t2) {
+                *r = b - (g - t);
             }
             self.t2 = t2;
             let err = self
@@ -1065,15 +1149,7 @@ impl Ipm {
                 .fold(0.0_f64, |a, v| a.max(v.abs()));
             if err > previous {
                 // The last correction made it worse: undo it.
-                for j in 0..n {
-                    self.dz[j] -= self.sol[j];
-                }
-                for r in 0..me {
-                    self.dye[r] -= self.sol[n + r];
-                }
-                for r in 0..mc {
-                    self.dy[r] -= self.ysol[r];
-                }
+                self.add_correction(-1.0);
                 break;
             }
             if err <= REFINE_ABS + REFINE_REL * scale || err > previous / REFINE_RATIO {
@@ -1082,30 +1158,32 @@ impl Ipm {
             previous = err;
             self.refinements += 1;
             self.solve_full_once(rows, cones);
-            for j in 0..n {
-                self.dz[j] += self.sol[j];
-            }
-            for r in 0..me {
-                self.dye[r] += self.sol[n + r];
-            }
-            for r in 0..mc {
-                self.dy[r] += self.ysol[r];
-            }
+            self.add_correction(1.0);
         }
-        self.rhs.copy_from_slice(&self.rhs0);
+    }
+
+    /// Adds `sign` (±1) times the last solve (`sol`, `ysol`, `gsol`) to `dz`, `dye`, `dy`, `gdz`.
+    fn add_correction(&mut self, sign: f64) {
+        let n = self.dz.len();
+        for (d, &x) in self.dz.iter_mut().zip(&self.sol[..n]) {
+            *d += sign * x;
+        }
+        for (d, &x) in self.dye.iter_mut().zip(&self.sol[n..]) {
+            *d += sign * x;
+        }
+        for (d, &x) in self.dy.iter_mut().zip(&self.ysol) {
+            *d += sign * x;
+        }
+        for (d, &x) in self.gdz.iter_mut().zip(&self.gsol) {
+            *d += sign * x;
+        }
     }
 
     /// The direction for the complementarity right-hand side `v` (in `self.v`): `dz`, `dyₑ`, `ds`, `dy`.
     fn direction(&mut self, rows: &Rows, cones: &Cones, max_refine: usize) {
-        let n = self.z.len();
-        let me = cones.eq;
-        let mc = self.s.len();
         // b₁ = −r_d, b₂ = −r_e, b₃ = −r_p − W⁻¹v.
-        for j in 0..n {
-            self.rhs[j] = -self.rd[j];
-        }
-        for r in 0..me {
-            self.rhs[n + r] = -self.re[r];
+        for (b, &r) in self.rhs.iter_mut().zip(self.rd.iter().chain(&self.re)) {
+            *b = -r;
         }
         let mut b3 = std::mem::take(&mut self.b3);
         self.apply_w(cones, &self.v, &mut b3, Scale::Inv);
@@ -1115,29 +1193,41 @@ impl Ipm {
         self.b3 = b3;
         self.solve_full(rows, cones, max_refine);
         // ds = −r_p − G dz.
-        for r in 0..mc {
-            let (cols, vals) = rows.row(me + r);
-            let gdz: f64 = cols.iter().zip(vals).map(|(&j, &v)| v * self.dz[j]).sum();
-            self.ds[r] = -self.rp[r] - gdz;
+        for ((ds, &rp), &g) in self.ds.iter_mut().zip(&self.rp).zip(&self.gdz) {
+            *ds = -rp - g;
         }
     }
 }
 
 impl Ipm {
-    /// The largest step `α` keeping `s + α ds` and `y + α dy` in the cones (capped at 1e30).
-    fn max_step(&self, cones: &Cones) -> f64 {
+    /// The largest step `α ≤ limit` keeping `s + α ds` and `y + α dy` in the cones. A cone that
+    /// still holds `x + α dx` at the current bound `α` cannot lower it (the feasible steps of a
+    /// convex cone form an interval), so its boundary is computed only when it does not.
+    fn max_step(&self, cones: &Cones, limit: f64) -> f64 {
         let ml = cones.nonneg;
-        let mut alpha = 1e30_f64;
+        let mut alpha = limit;
         for (x, dx) in [(&self.s, &self.ds), (&self.y, &self.dy)] {
-            for r in 0..ml {
-                if dx[r] < 0.0 {
-                    alpha = alpha.min(-x[r] / dx[r]);
+            for (&x, &dx) in x[..ml].iter().zip(&dx[..ml]) {
+                if x + alpha * dx < 0.0 {
+                    alpha = -x / dx;
                 }
             }
             let mut r0 = ml;
             for &dim in &cones.socs {
-                alpha = alpha.min(soc_step(&x[r0..r0 + dim], &dx[r0..r0 + dim]));
+                let (xc, dc) = (&x[r0..r0 + dim], &dx[r0..r0 + dim]);
                 r0 += dim;
+                let t = xc[0] + alpha * dc[0];
+                if t > 0.0 {
+                    let rest: f64 = xc[1..]
+                        .iter()
+                        .zip(&dc[1..])
+                        .map(|(&a, &b)| (a + alpha * b) * (a + alpha * b))
+                        .sum();
+                    if t * t > rest {
+                        continue;
+                    }
+                }
+                alpha = alpha.min(soc_step(xc, dc));
             }
         }
         alpha
@@ -1146,9 +1236,12 @@ impl Ipm {
     /// `t1 = W ds`, `t2 = W⁻¹ dy` (the scaled affine steps).
     fn scaled_steps(&mut self, cones: &Cones) {
         let ml = cones.nonneg;
-        for r in 0..ml {
-            self.t1[r] = self.w[r] * self.ds[r];
-            self.t2[r] = self.dy[r] / self.w[r];
+        for (((t1, t2), &w), (&ds, &dy)) in (self.t1[..ml].iter_mut().zip(&mut self.t2[..ml]))
+            .zip(&self.w)
+            .zip(self.ds.iter().zip(&self.dy))
+        {
+            *t1 = w * ds;
+            *t2 = dy / w;
         }
         let mut r0 = ml;
         for (c, &dim) in cones.socs.iter().enumerate() {
@@ -1175,9 +1268,10 @@ impl Ipm {
     /// `v = −λ + λ \ (σμ e − t1 ∘ t2)`.
     fn corrector_rhs(&mut self, cones: &Cones, sigma_mu: f64) {
         let ml = cones.nonneg;
-        for r in 0..ml {
-            let lam = self.lam[r];
-            self.v[r] = -lam + (sigma_mu - self.t1[r] * self.t2[r]) / lam;
+        for ((v, &lam), (&a, &b)) in
+            (self.v[..ml].iter_mut().zip(&self.lam)).zip(self.t1.iter().zip(&self.t2))
+        {
+            *v = -lam + (sigma_mu - a * b) / lam;
         }
         let mut r0 = ml;
         for &dim in &cones.socs {
