@@ -400,6 +400,8 @@ pub struct Ipm {
     gdz: Vec<f64>,
     /// Whether the iterates hold the solution of the last solve, of the current structure.
     warm: bool,
+    /// Residual of the Newton system below which refinement stops (besides the absolute rule).
+    refine_floor: f64,
     /// Solves started from the previous solution.
     pub warm_starts: usize,
     /// Warm starts that did not finish within [`WARM_ITERATIONS`] and were solved again cold.
@@ -431,6 +433,10 @@ const REFINE_STEPS: usize = 10;
 const REFINE_ABS: f64 = 1e-12;
 const REFINE_REL: f64 = 1e-13;
 const REFINE_RATIO: f64 = 5.0;
+/// The corrector's refinement also stops at a residual of this fraction of `min(μ, ‖residuals‖∞)`
+/// (an inexact Newton step; measured: paper median step 196 → 169 µs, closed loop unchanged to
+/// 1e-10, validation figures unchanged).
+const INEXACT_NEWTON: f64 = 0.01;
 /// How far a warm start moves the previous slacks and multipliers into the interior: every
 /// nonnegative entry is raised to at least this, every cone's first entry to at least this above the
 /// norm of the rest.
@@ -903,7 +909,12 @@ impl Ipm {
             // Corrector: λ ∘ v = −(λ∘λ + (W ds_a)∘(W⁻¹ dy_a) − σμ e).
             self.scaled_steps(cones);
             self.corrector_rhs(cones, sigma * mu);
+            // An inexact Newton step: refinement stops once the system's residual is a small
+            // fraction of the iterate's own residuals and complementarity, which the step then
+            // reduces as if it were exact; near the solution this is the absolute rule again.
+            self.refine_floor = INEXACT_NEWTON * mu.min(res_p.max(res_d));
             self.direction(rows, cones, REFINE_STEPS);
+            self.refine_floor = 0.0;
             // A bound of 2 > 1 / STEP_FRACTION: any larger step is cut to 1 anyway.
             let alpha = (STEP_FRACTION * self.max_step(cones, 2.0)).min(1.0);
             if alpha.is_nan() || alpha <= 0.0 || !alpha.is_finite() {
@@ -1152,7 +1163,9 @@ impl Ipm {
                 self.add_correction(-1.0);
                 break;
             }
-            if err <= REFINE_ABS + REFINE_REL * scale || err > previous / REFINE_RATIO {
+            if err <= (REFINE_ABS + REFINE_REL * scale).max(self.refine_floor)
+                || err > previous / REFINE_RATIO
+            {
                 break;
             }
             previous = err;
