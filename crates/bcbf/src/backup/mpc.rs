@@ -709,10 +709,14 @@ impl MpcBackup {
             }
         }
         // Dynamics (17b), linearized around the iterate (exact for linear plants).
+        let linear = plant.is_linear();
         for k in 0..k_stages {
             let (xb, ub) = (lin.state(k), lin.input(k));
             plant.step(xb, ub, dt, &mut self.next);
-            plant.step_jacobians(xb, ub, dt, &mut self.a, &mut self.b);
+            // A linear plant's Jacobians are the same at every stage.
+            if k == 0 || !linear {
+                plant.step_jacobians(xb, ub, dt, &mut self.a, &mut self.b);
+            }
             for i in 0..n {
                 let mut e = node(k + 1).component(i);
                 let mut c = self.next[i];
