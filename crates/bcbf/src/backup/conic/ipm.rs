@@ -400,6 +400,8 @@ pub struct Ipm {
     gdz: Vec<f64>,
     /// Whether the iterates hold the solution of the last solve, of the current structure.
     warm: bool,
+    /// The warm start's current shift into the interior (adapted, see [`WARM_SHIFT`]).
+    shift: f64,
     /// Residual of the Newton system below which refinement stops (besides the absolute rule).
     refine_floor: f64,
     /// Solves started from the previous solution.
@@ -437,10 +439,18 @@ const REFINE_RATIO: f64 = 5.0;
 /// (an inexact Newton step; measured: paper median step 196 → 169 µs, closed loop unchanged to
 /// 1e-10, validation figures unchanged).
 const INEXACT_NEWTON: f64 = 0.01;
-/// How far a warm start moves the previous slacks and multipliers into the interior: every
+/// How far a warm start first moves the previous slacks and multipliers into the interior: every
 /// nonnegative entry is raised to at least this, every cone's first entry to at least this above the
-/// norm of the rest.
+/// norm of the rest. The shift adapts per solver: halved after each warm start that finishes (down
+/// to [`WARM_SHIFT_MIN`]), ten times larger after one that has to start again cold (up to
+/// [`WARM_SHIFT_MAX`]). Measured on the paper run: mean iterations 6.5 at a fixed 0.01; median
+/// step 161 → 116 µs with the adaptation, the other shipped scenarios 10–40 % faster, no
+/// fallback count changed (BENCHMARKS.md).
 const WARM_SHIFT: f64 = 0.01;
+/// The smallest warm-start shift.
+const WARM_SHIFT_MIN: f64 = 1e-6;
+/// The largest warm-start shift.
+const WARM_SHIFT_MAX: f64 = 0.1;
 /// Iterations a warm start may take before the solve starts again from the cold initial point.
 const WARM_ITERATIONS: u32 = 25;
 
@@ -706,7 +716,8 @@ impl Ipm {
     /// Solves the program; the solution is then in [`Ipm::z`].
     ///
     /// With `settings.warm_start`, a program of the same structure as the last one solved starts
-    /// from that solution, its slacks and multipliers moved into the interior by [`WARM_SHIFT`]
+    /// from that solution, its slacks and multipliers moved into the interior (by [`WARM_SHIFT`],
+    /// adapted)
     /// (the MPC's successive programs differ only by the measured state and the linearization
     /// point); if that start does not finish within [`WARM_ITERATIONS`] iterations, or fails, the
     /// solve starts again from the cold initial point, so a warm start can cost time but never
@@ -732,14 +743,19 @@ impl Ipm {
                 max_iter: settings.max_iter.min(WARM_ITERATIONS),
                 ..*settings
             };
+            if self.shift <= 0.0 {
+                self.shift = WARM_SHIFT;
+            }
             let result = self.solve_from(p_diag, q, rows, cones, &limited, true);
             if matches!(
                 result.status,
                 IpmStatus::Solved | IpmStatus::PrimalInfeasible
             ) {
                 self.warm = result.status == IpmStatus::Solved;
+                self.shift = (self.shift * 0.5).max(WARM_SHIFT_MIN);
                 return result;
             }
+            self.shift = (self.shift * 10.0).min(WARM_SHIFT_MAX);
             self.warm_restarts += 1;
             spent = result.iterations;
         }
@@ -789,8 +805,8 @@ impl Ipm {
 
         if warm {
             // The previous solution, its slacks and multipliers moved into the interior.
-            warm_into_cone(&mut self.s, cones);
-            warm_into_cone(&mut self.y, cones);
+            warm_into_cone(&mut self.s, cones, self.shift);
+            warm_into_cone(&mut self.y, cones, self.shift);
         } else {
             // Initial point: the least-squares solve with W = I, shifted into the cones.
             self.w.iter_mut().for_each(|v| *v = 1.0);
@@ -1400,12 +1416,12 @@ fn shift_into_cone(x: &mut [f64], cones: &Cones) {
 }
 
 /// Moves `x` (a previous solution's slacks or multipliers) into the interior for a warm start:
-/// nonnegative entries to at least [`WARM_SHIFT`], each cone's first entry to at least
-/// [`WARM_SHIFT`] above the norm of the rest.
-fn warm_into_cone(x: &mut [f64], cones: &Cones) {
+/// nonnegative entries to at least `shift`, each cone's first entry to at least `shift` above the
+/// norm of the rest.
+fn warm_into_cone(x: &mut [f64], cones: &Cones, shift: f64) {
     let ml = cones.nonneg;
     for v in &mut x[..ml] {
-        *v = v.max(WARM_SHIFT);
+        *v = v.max(shift);
     }
     let mut r0 = ml;
     for &dim in &cones.socs {
@@ -1414,7 +1430,7 @@ fn warm_into_cone(x: &mut [f64], cones: &Cones) {
             .map(|v| v * v)
             .sum::<f64>()
             .sqrt();
-        x[r0] = x[r0].max(t + WARM_SHIFT);
+        x[r0] = x[r0].max(t + shift);
         r0 += dim;
     }
 }
