@@ -196,8 +196,9 @@ fn random_program(prog: &mut ConicProgram, rng: &mut Rng) {
 
 /// 2,000 random programs: the structured solver decides nearly all of them, with Clarabel's status
 /// on every one it decides; through `ConicProgram::solve` (Clarabel for the undecided) the statuses
-/// agree on all. Measured: 1,229 solved, 771 infeasible, none undecided; the solutions agree to
-/// 7.5e-6 relative (the minimizer is determined only to √(gap / curvature) by either solver's
+/// agree on all. Measured: 1,227 solved, 771 infeasible, 1 undecided (a numerical error at a cone's
+/// boundary, handed to Clarabel), 1 that Clarabel solves only to `AlmostSolved`; the solutions agree
+/// to 7.5e-6 relative (the minimizer is determined only to √(gap / curvature) by either solver's
 /// stopping test) and the objectives to 8.2e-11.
 #[test]
 fn random_programs_agree_with_clarabel() {
@@ -365,9 +366,7 @@ fn scenario_subproblems_agree_with_clarabel() {
             handed * 20 <= programs.len(),
             "{file}: {handed} handed over"
         );
-        // At 1e-10 the structured solver stalls on some of the 3-D scenario's programs (103 of
-        // its 964, measured); at the MPC's own tolerances it hands over at most 1 in 20 (above).
-        assert!(tally.undecided * 8 <= programs.len(), "{file}: {tally:?}");
+        assert!(tally.undecided * 10 <= programs.len(), "{file}: {tally:?}");
         assert!(
             tally.worst_obj <= 1e-6 && tally.worst_z <= 1e-2,
             "{file}: {tally:?}"
