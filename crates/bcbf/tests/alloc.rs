@@ -148,8 +148,8 @@ fn feedback_backup_path_allocates_nothing() {
 /// The paper task with MPC backups for both Eventually parts, through `step_into` with one reused
 /// report: every step allocates nothing, except the steps that set up a backup's convex program
 /// (the first step of each backup) and the rare solves the structured solver hands to Clarabel
-/// (which allocates). Measured: 3 such steps of 600 (steps 0 and 300 start the backups; one
-/// hand-over).
+/// (which allocates). Measured: 2 such steps of 600, steps 0 and 300, where the backups start (a
+/// hand-over made a third before the solver's warm start).
 #[test]
 fn mpc_backup_path_allocates_nothing_after_set_up() {
     let plant = DoubleIntegrator::planar();
@@ -188,6 +188,7 @@ fn mpc_backup_path_allocates_nothing_after_set_up() {
         std::mem::swap(&mut x, &mut next);
     }
     assert!(mpc_steps > 550, "only {mpc_steps} steps ran an MPC backup");
+    println!("exempt steps: {exempt:?}");
     assert!(exempt.len() <= 6, "set-up or hand-over steps: {exempt:?}");
     assert!(
         allocating.is_empty(),
