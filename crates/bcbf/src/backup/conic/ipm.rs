@@ -426,6 +426,10 @@ pub struct IpmResult {
 /// ε of the primal infeasibility certificate.
 const CERTIFICATE_TOLERANCE: f64 = 1e-6;
 const STEP_FRACTION: f64 = 0.99;
+/// The fraction of the step to the cones' boundary that a warm-started solve takes: a warm start
+/// begins close to the solution, where longer steps pay (paper run: 4.6 % fewer instructions than
+/// with 0.99; cold solves took more iterations with 0.995).
+const WARM_STEP_FRACTION: f64 = 0.995;
 const STATIC_REG: f64 = 1e-8;
 const STATIC_REG_EQ: f64 = 1e-11;
 const DYNAMIC_REG: f64 = 1e-13;
@@ -932,7 +936,12 @@ impl Ipm {
             self.direction(rows, cones, REFINE_STEPS);
             self.refine_floor = 0.0;
             // A bound of 2 > 1 / STEP_FRACTION: any larger step is cut to 1 anyway.
-            let alpha = (STEP_FRACTION * self.max_step(cones, 2.0)).min(1.0);
+            let fraction = if warm {
+                WARM_STEP_FRACTION
+            } else {
+                STEP_FRACTION
+            };
+            let alpha = (fraction * self.max_step(cones, 2.0)).min(1.0);
             if alpha.is_nan() || alpha <= 0.0 || !alpha.is_finite() {
                 return self.fail(IpmStatus::NumericalError, iter);
             }
