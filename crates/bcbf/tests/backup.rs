@@ -313,8 +313,15 @@ fn certified_plans_are_fixed_points() {
             .iter()
             .zip(&after.states)
             .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
-        // Solver noise: the programs are flat in the inputs (measured up to 1.4e-5).
-        assert!(moved <= 1e-4, "x = {x:?}: the plan moved by {moved}");
+        // A certified plan moves by solver noise only (the programs are flat in the inputs;
+        // measured up to 1.4e-5); a converged one by up to the SCP's own tolerance, which stops the
+        // iterations once no input moves more than `scp_tolerance` (measured up to 6.1e-4).
+        let bound = if clear {
+            1e-4
+        } else {
+            s.settings.scp_tolerance
+        };
+        assert!(moved <= bound, "x = {x:?}: the plan moved by {moved}");
         let h_min = (0..=s.settings.stages)
             .map(|k| obstacle_h(after.state(k)))
             .fold(f64::INFINITY, f64::min);
