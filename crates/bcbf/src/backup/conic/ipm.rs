@@ -406,7 +406,7 @@ pub struct Ipm {
     refine_floor: f64,
     /// Solves started from the previous solution.
     pub warm_starts: usize,
-    /// Warm starts that did not finish within [`WARM_ITERATIONS`] and were solved again cold.
+    /// Warm starts that did not finish within 25 iterations and were solved again cold.
     pub warm_restarts: usize,
     /// Symbolic analyses made.
     pub analyses: usize,
@@ -720,10 +720,9 @@ impl Ipm {
     /// Solves the program; the solution is then in [`Ipm::z`].
     ///
     /// With `settings.warm_start`, a program of the same structure as the last one solved starts
-    /// from that solution, its slacks and multipliers moved into the interior (by [`WARM_SHIFT`],
-    /// adapted)
-    /// (the MPC's successive programs differ only by the measured state and the linearization
-    /// point); if that start does not finish within [`WARM_ITERATIONS`] iterations, or fails, the
+    /// from that solution, its slacks and multipliers moved into the interior by a shift that
+    /// adapts (0.01 at first; the MPC's successive programs differ only by the measured state and
+    /// the linearization point). If that start does not finish within 25 iterations, or fails, the
     /// solve starts again from the cold initial point, so a warm start can cost time but never
     /// changes what the solver can decide.
     pub fn solve(
