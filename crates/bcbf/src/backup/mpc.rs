@@ -452,9 +452,10 @@ impl MpcBackup {
                 continue;
             }
             outcome.feasible = feasible;
-            // Nonlinear plants also stop when the plan's true objective (17a) settles: iterations
-            // of a linearization converge only linearly, and the last input changes then no
-            // longer change the plan's worth.
+            // The iterations also stop when the plan's true objective (17a) settles: for nonlinear
+            // plants to `scp_tolerance` (iterations of a linearization converge only linearly, and
+            // the last input changes then no longer change the plan's worth), for linear plants to
+            // `LINEAR_SETTLE` (their inputs are determined only to the solver's noise).
             let settled = {
                 let before = objective;
                 objective = self.plan_objective();
