@@ -235,6 +235,10 @@ struct Envelope {
     dinv: Vec<f64>,
     /// The sign each pivot must have (+1 for variables, −1 for equality multipliers).
     sign: Vec<f64>,
+    /// The factorization's updates `val[t] −= val[a..a+len] · val[b..b+len]` as `[a, b, len, t]`,
+    /// in order, and where each row's updates start (set by [`Envelope::plan`]).
+    ops: Vec<[usize; 4]>,
+    ops_ptr: Vec<usize>,
 }
 
 impl Envelope {
@@ -252,6 +256,24 @@ impl Envelope {
         self.at(self.iperm[a], self.iperm[b])
     }
 
+    /// Lists the updates of the factorization for the current envelope (once per structure), so
+    /// that [`Envelope::factor`] runs through flat offsets instead of recomputing them per entry.
+    fn plan(&mut self) {
+        self.ops.clear();
+        self.ops_ptr.clear();
+        for i in 0..self.first.len() {
+            self.ops_ptr.push(self.ops.len());
+            let (fi, ri) = (self.first[i], self.start[i]);
+            for j in fi..i {
+                let (fj, rj) = (self.first[j], self.start[j]);
+                let k0 = fi.max(fj);
+                self.ops
+                    .push([ri + k0 - fi, rj + k0 - fj, j - k0, ri + j - fi]);
+            }
+        }
+        self.ops_ptr.push(self.ops.len());
+    }
+
     /// Factors in place; pivots of the wrong sign or too small are replaced by `±reg`.
     fn factor(&mut self, reg: f64) -> usize {
         let Envelope {
@@ -261,6 +283,8 @@ impl Envelope {
             d: diag_d,
             dinv,
             sign,
+            ops,
+            ops_ptr,
             ..
         } = self;
         let n = first.len();
@@ -268,15 +292,11 @@ impl Envelope {
         for i in 0..n {
             let (fi, ri) = (first[i], start[i]);
             // Rows before i are final (L, unit diagonal implied); row i holds L D until scaled.
-            let (done, rest) = val.split_at_mut(ri);
-            let row_i = &mut rest[..i - fi + 1];
-            for j in fi..i {
-                let (fj, rj) = (first[j], start[j]);
-                let k0 = fi.max(fj);
-                let b = &done[rj + k0 - fj..rj + j - fj];
-                let (a, t) = row_i[k0 - fi..=j - fi].split_at_mut(j - k0);
-                t[0] -= dot(a, b);
+            for &[a, b, len, t] in &ops[ops_ptr[i]..ops_ptr[i + 1]] {
+                let update = dot(&val[a..a + len], &val[b..b + len]);
+                val[t] -= update;
             }
+            let row_i = &mut val[ri..=ri + i - fi];
             let (row, diag) = row_i.split_at_mut(i - fi);
             let mut d = diag[0];
             for (t, &dk) in row.iter_mut().zip(&dinv[fi..i]) {
@@ -632,6 +652,7 @@ impl Ipm {
         for (old, &new) in env.iperm.iter().enumerate() {
             env.sign[new] = if old < n { 1.0 } else { -1.0 };
         }
+        env.plan();
         // Offsets of every contribution.
         self.pairs.clear();
         for r in me..me + cones.nonneg {
