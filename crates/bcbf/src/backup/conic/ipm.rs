@@ -237,7 +237,7 @@ struct Envelope {
     sign: Vec<f64>,
     /// The factorization's updates `val[t] −= val[a..a+len] · val[b..b+len]` as `[a, b, len, t]`,
     /// in order, and where each row's updates start (set by [`Envelope::plan`]).
-    ops: Vec<[usize; 4]>,
+    ops: Vec<[u32; 4]>,
     ops_ptr: Vec<usize>,
 }
 
@@ -267,8 +267,8 @@ impl Envelope {
             for j in fi..i {
                 let (fj, rj) = (self.first[j], self.start[j]);
                 let k0 = fi.max(fj);
-                self.ops
-                    .push([ri + k0 - fi, rj + k0 - fj, j - k0, ri + j - fi]);
+                let op = [ri + k0 - fi, rj + k0 - fj, j - k0, ri + j - fi];
+                self.ops.push(op.map(|v| v as u32));
             }
         }
         self.ops_ptr.push(self.ops.len());
@@ -292,7 +292,8 @@ impl Envelope {
         for i in 0..n {
             let (fi, ri) = (first[i], start[i]);
             // Rows before i are final (L, unit diagonal implied); row i holds L D until scaled.
-            for &[a, b, len, t] in &ops[ops_ptr[i]..ops_ptr[i + 1]] {
+            for op in &ops[ops_ptr[i]..ops_ptr[i + 1]] {
+                let [a, b, len, t] = op.map(|v| v as usize);
                 let update = dot(&val[a..a + len], &val[b..b + len]);
                 val[t] -= update;
             }
