@@ -10,10 +10,8 @@ mod summary;
 mod trace;
 
 use anyhow::{Context, Result};
-use bcbf::filter::SafetyFilter;
 use bcbf::monitor;
 use bcbf::scenario::Scenario;
-use bcbf::sim::simulate;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -155,14 +153,9 @@ fn load_scenario(path: &Option<PathBuf>, set: &[String]) -> Result<Scenario> {
 /// backup schedule), then the task and its schedule, without simulating.
 fn check(path: Option<PathBuf>, set: &[String]) -> Result<()> {
     let scenario = load_scenario(&path, set)?;
-    let plant = scenario.plant.as_ref();
-    SafetyFilter::new(
-        plant,
-        scenario.task.clone(),
-        scenario.settings.clone(),
-        scenario.bounds.clone(),
-    )
-    .with_context(|| format!("scenario {}", scenario.name))?;
+    scenario
+        .filter()
+        .with_context(|| format!("scenario {}", scenario.name))?;
     print!("{}", summary::schedule(&scenario));
     for w in scenario.initial_violations() {
         println!("warning: {w}");
@@ -245,22 +238,12 @@ fn run(
     plots: Option<Plots>,
 ) -> Result<bool> {
     let scenario = load_scenario(&path, set)?;
-    let plant = scenario.plant.as_ref();
-    let mut filter = SafetyFilter::new(
-        plant,
-        scenario.task.clone(),
-        scenario.settings.clone(),
-        scenario.bounds.clone(),
-    )
-    .with_context(|| format!("scenario {}", scenario.name))?;
-    let run = simulate(
-        plant,
-        &mut filter,
-        &scenario.reference,
-        &scenario.initial_state,
-        scenario.duration,
-    )
-    .with_context(|| format!("simulating scenario {}", scenario.name))?;
+    let mut filter = scenario
+        .filter()
+        .with_context(|| format!("scenario {}", scenario.name))?;
+    let run = scenario
+        .simulate(&mut filter)
+        .with_context(|| format!("simulating scenario {}", scenario.name))?;
     for w in &run.window_start_violations {
         eprintln!("bcbf: warning: {w}");
     }
@@ -268,19 +251,7 @@ fn run(
         .context("monitoring the closed-loop trajectory")?;
     let mut timings = vec![summary::RunTimings::of(&run)];
     for _ in 1..repeat {
-        let mut filter = SafetyFilter::new(
-            plant,
-            scenario.task.clone(),
-            scenario.settings.clone(),
-            scenario.bounds.clone(),
-        )?;
-        let again = simulate(
-            plant,
-            &mut filter,
-            &scenario.reference,
-            &scenario.initial_state,
-            scenario.duration,
-        )?;
+        let again = scenario.simulate(&mut scenario.filter()?)?;
         anyhow::ensure!(
             again.final_state == run.final_state,
             "a repeated run ended elsewhere ({:?} against {:?}): the closed loop is not deterministic",
@@ -320,7 +291,7 @@ fn run(
             run: &run,
             verdict: &verdict,
             bounds: &scenario.bounds,
-            position: plant.position(),
+            position: scenario.plant.position(),
         };
         figures::write(out, &data, &json, plots.backup_every, quiet);
     }

@@ -18,25 +18,13 @@
 //! in docs/report.md.
 //!
 //! ```
-//! use bcbf::filter::SafetyFilter;
 //! use bcbf::scenario::Scenario;
 //!
 //! let scenario = Scenario::paper()?;
 //! # let mut scenario = scenario;
 //! # scenario.duration = 0.05; // keep the doctest short; the run need not cover the task
-//! let mut filter = SafetyFilter::new(
-//!     scenario.plant.as_ref(),
-//!     scenario.task.clone(),
-//!     scenario.settings.clone(),
-//!     scenario.bounds.clone(),
-//! )?;
-//! let run = bcbf::sim::simulate(
-//!     scenario.plant.as_ref(),
-//!     &mut filter,
-//!     &scenario.reference,
-//!     &scenario.initial_state,
-//!     scenario.duration,
-//! )?;
+//! let mut filter = scenario.filter()?;
+//! let run = scenario.simulate(&mut filter)?;
 //! # let verdict = bcbf::monitor::Verdict { satisfied: false, robustness: f64::NAN, parts: vec![] };
 //! let data = bcbf_plot::RunData {
 //!     name: &scenario.name,

@@ -8,10 +8,7 @@
 //! Run with `cargo bench -p bcbf --bench conic`; see BENCHMARKS.md for the figures.
 
 use bcbf::backup::conic::{quiet_settings, record_programs, ConicProgram, ConicSolver};
-use bcbf::dynamics::Plant;
-use bcbf::filter::SafetyFilter;
 use bcbf::scenario::Scenario;
-use bcbf::sim::simulate;
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use std::path::Path;
@@ -21,23 +18,11 @@ fn paper_programs() -> Vec<ConicProgram> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/paper.toml");
     let text = std::fs::read_to_string(&path).expect("the paper scenario");
     let scenario = Scenario::from_toml::<&str>(&text, "paper.toml", &[]).expect("valid");
-    let plant: &dyn Plant = scenario.plant.as_ref();
-    let mut filter = SafetyFilter::new(
-        plant,
-        scenario.task.clone(),
-        scenario.settings.clone(),
-        scenario.bounds.clone(),
-    )
-    .expect("a valid filter");
+    let mut filter = scenario.filter().expect("a valid filter");
     let (_, programs) = record_programs(|| {
-        simulate(
-            plant,
-            &mut filter,
-            &scenario.reference,
-            &scenario.initial_state,
-            scenario.duration,
-        )
-        .expect("the paper run completes")
+        scenario
+            .simulate(&mut filter)
+            .expect("the paper run completes")
     });
     programs
 }

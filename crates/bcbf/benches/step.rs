@@ -280,23 +280,8 @@ fn nonlinear(c: &mut Criterion) {
     let text = std::fs::read_to_string(path).expect("the shipped unicycle scenario");
     let scenario = Scenario::from_toml::<&str>(&text, path, &[]).expect("a valid scenario");
     let plant = scenario.plant.as_ref();
-    let filter = || {
-        SafetyFilter::new(
-            plant,
-            scenario.task.clone(),
-            scenario.settings.clone(),
-            scenario.bounds.clone(),
-        )
-        .expect("a valid filter")
-    };
-    let run = simulate(
-        plant,
-        &mut filter(),
-        &scenario.reference,
-        &scenario.initial_state,
-        scenario.duration,
-    )
-    .expect("the run completes");
+    let filter = || scenario.filter().expect("a valid filter");
+    let run = scenario.simulate(&mut filter()).expect("the run completes");
     let m = plant.input_dim();
     c.bench_function("nonlinear/unicycle_step", |b| {
         b.iter_custom(|iters| {

@@ -655,6 +655,31 @@ impl Scenario {
         build(file, source_name)
     }
 
+    /// A safety filter for this scenario's plant, task, settings and input bounds.
+    pub fn filter(&self) -> Result<crate::filter::SafetyFilter, crate::filter::FilterError> {
+        crate::filter::SafetyFilter::new(
+            self.plant.as_ref(),
+            self.task.clone(),
+            self.settings.clone(),
+            self.bounds.clone(),
+        )
+    }
+
+    /// This scenario's closed loop with `filter` (from [`Scenario::filter`]): its reference, from
+    /// its initial state, for its duration.
+    pub fn simulate(
+        &self,
+        filter: &mut crate::filter::SafetyFilter,
+    ) -> Result<crate::sim::Run, crate::sim::SimError> {
+        crate::sim::simulate(
+            self.plant.as_ref(),
+            filter,
+            &self.reference,
+            &self.initial_state,
+            self.duration,
+        )
+    }
+
     /// Always parts violated by the initial state at a window opening at `t = 0` (Assumption 1);
     /// windows opening later are judged at their start during the run
     /// ([`crate::sim::Run::window_start_violations`]).

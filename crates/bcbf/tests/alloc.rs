@@ -102,42 +102,59 @@ fn braking_and_filter_path_allocates_nothing() {
     assert_eq!(allocations, 0, "the braking + filter path allocated");
 }
 
+/// The paper's task: the obstacle on `[0, 6]`, target 1 on `[0.2, 3]`, target 2 on `[3.2, 6]`.
+fn paper_task() -> Task {
+    let p = ["px", "py"];
+    Task::builder(DoubleIntegrator::planar().state_names())
+        .always(0.0, 6.0, obstacle())
+        .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
+        .eventually(3.2, 6.0, Predicate::ball_inside(&p, &[6.0, 5.0], 1.0))
+        .build()
+        .unwrap()
+}
+
+/// Runs the paper task's 600 control steps (paper reference and bounds) through `step_into` with
+/// one reused report, calling `each(step, allocations, report)` after every step.
+fn step_into_loop(settings: Settings, mut each: impl FnMut(usize, usize, &StepReport)) {
+    let plant = DoubleIntegrator::planar();
+    let dt = settings.dt;
+    let mut filter = SafetyFilter::new(
+        &plant,
+        paper_task(),
+        settings,
+        InputBounds::symmetric(2, 5.0),
+    )
+    .unwrap();
+    let reference = Sinusoid::paper();
+    let (mut x, mut next) = (vec![0.0; 4], vec![0.0; 4]);
+    let (mut u, mut u_ref) = (vec![0.0; 2], vec![0.0; 2]);
+    let mut report = StepReport::new();
+    for step in 0..600 {
+        let t = step as f64 * dt;
+        reference.eval(t, &x, &mut u_ref);
+        let ((), n) = count(|| filter.step_into(&plant, t, &x, &u_ref, &mut u, &mut report));
+        each(step, n, &report);
+        plant.step(&x, &u, dt, &mut next);
+        std::mem::swap(&mut x, &mut next);
+    }
+}
+
 /// The paper task with feedback backups for both Eventually parts, through `step_into` with one
 /// reused report: after ten warm-up steps, the 590 steps of both windows and the hand-off (feedback
 /// rollouts, braking backup, filter QP) allocate nothing.
 #[test]
 fn feedback_backup_path_allocates_nothing() {
-    let plant = DoubleIntegrator::planar();
-    let p = ["px", "py"];
-    let task = Task::builder(plant.state_names())
-        .always(0.0, 6.0, obstacle())
-        .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
-        .eventually(3.2, 6.0, Predicate::ball_inside(&p, &[6.0, 5.0], 1.0))
-        .build()
-        .unwrap();
     let settings = Settings {
         feedback_parts: vec![2, 3],
         ..Settings::defaults(2)
     };
-    let dt = settings.dt;
-    let mut filter =
-        SafetyFilter::new(&plant, task, settings, InputBounds::symmetric(2, 5.0)).unwrap();
-    let reference = Sinusoid::paper();
-    let (mut x, mut next) = (vec![0.0; 4], vec![0.0; 4]);
-    let (mut u, mut u_ref) = (vec![0.0; 2], vec![0.0; 2]);
-    let mut report = StepReport::new();
     let (mut total, mut backup_steps) = (0, 0);
-    for step in 0..600 {
-        let t = step as f64 * dt;
-        reference.eval(t, &x, &mut u_ref);
-        let ((), n) = count(|| filter.step_into(&plant, t, &x, &u_ref, &mut u, &mut report));
+    step_into_loop(settings, |step, n, report| {
         if step >= 10 {
             total += n;
             backup_steps += usize::from(!report.backups.is_empty());
         }
-        plant.step(&x, &u, dt, &mut next);
-        std::mem::swap(&mut x, &mut next);
-    }
+    });
     assert!(
         backup_steps > 400,
         "only {backup_steps} steps ran a feedback backup"
@@ -152,41 +169,24 @@ fn feedback_backup_path_allocates_nothing() {
 /// hand-over made a third before the solver's warm start).
 #[test]
 fn mpc_backup_path_allocates_nothing_after_set_up() {
-    let plant = DoubleIntegrator::planar();
-    let p = ["px", "py"];
-    let task = Task::builder(plant.state_names())
-        .always(0.0, 6.0, obstacle())
-        .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
-        .eventually(3.2, 6.0, Predicate::ball_inside(&p, &[6.0, 5.0], 1.0))
-        .build()
-        .unwrap();
-    let settings = Settings::defaults(2);
-    let dt = settings.dt;
-    let mut filter =
-        SafetyFilter::new(&plant, task, settings, InputBounds::symmetric(2, 5.0)).unwrap();
-    let reference = Sinusoid::paper();
-    let (mut x, mut next) = (vec![0.0; 4], vec![0.0; 4]);
-    let (mut u, mut u_ref) = (vec![0.0; 2], vec![0.0; 2]);
-    let mut report = StepReport::new();
     let (mut parts, mut exempt, mut mpc_steps) = (Vec::new(), Vec::new(), 0);
     let mut allocating = Vec::new();
-    for step in 0..600 {
-        let t = step as f64 * dt;
-        reference.eval(t, &x, &mut u_ref);
-        let handovers = handovers_on_this_thread();
-        let ((), n) = count(|| filter.step_into(&plant, t, &x, &u_ref, &mut u, &mut report));
+    // Hand-overs happen only inside `step_into`, so the count after the previous step is the one
+    // before this step.
+    let mut handovers = handovers_on_this_thread();
+    step_into_loop(Settings::defaults(2), |step, n, report| {
         let now: Vec<usize> = report.backups.iter().map(|b| b.0).collect();
         let set_up = now.iter().any(|part| !parts.contains(part));
-        if set_up || handovers_on_this_thread() > handovers {
+        let handed_over = handovers_on_this_thread() > handovers;
+        handovers = handovers_on_this_thread();
+        if set_up || handed_over {
             exempt.push(step);
         } else if n > 0 {
             allocating.push((step, n));
         }
         mpc_steps += usize::from(!now.is_empty());
         parts = now;
-        plant.step(&x, &u, dt, &mut next);
-        std::mem::swap(&mut x, &mut next);
-    }
+    });
     assert!(mpc_steps > 550, "only {mpc_steps} steps ran an MPC backup");
     println!("exempt steps: {exempt:?}");
     assert!(exempt.len() <= 6, "set-up or hand-over steps: {exempt:?}");

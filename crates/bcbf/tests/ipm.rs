@@ -8,11 +8,8 @@ use bcbf::backup::conic::{
     quiet_settings, record_programs, with_solver, with_tolerance, Affine, ConicProgram,
     ConicSolution, ConicSolver,
 };
-use bcbf::dynamics::Plant;
-use bcbf::filter::SafetyFilter;
 use bcbf::monitor;
 use bcbf::scenario::Scenario;
-use bcbf::sim::simulate;
 use clarabel::solver::{DefaultSettings, SolverStatus};
 use std::path::Path;
 
@@ -29,19 +26,8 @@ impl Rng {
     }
 }
 
-/// Clarabel at tight tolerances.
+/// Tight tolerances, for both solvers in the comparisons.
 fn tight() -> DefaultSettings<f64> {
-    DefaultSettings {
-        tol_gap_abs: 1e-10,
-        tol_gap_rel: 1e-10,
-        tol_feas: 1e-10,
-        max_iter: 200,
-        ..quiet_settings()
-    }
-}
-
-/// Tolerances for the structured solver in the comparisons.
-fn ipm_tight() -> DefaultSettings<f64> {
     DefaultSettings {
         tol_gap_abs: 1e-10,
         tol_gap_rel: 1e-10,
@@ -73,7 +59,7 @@ enum Comparison {
 fn compare(prog: &ConicProgram, label: &str) -> Comparison {
     let mut a = prog.snapshot();
     let mut b = prog.snapshot();
-    let Some(ours) = a.solve_ipm(&ipm_tight()) else {
+    let Some(ours) = a.solve_ipm(&tight()) else {
         return Comparison::Undecided;
     };
     let theirs: ConicSolution = b.solve_clarabel(tight());
@@ -214,7 +200,7 @@ fn random_programs_agree_with_clarabel() {
         let mut a = prog.snapshot();
         a.set_solver(ConicSolver::Ipm);
         let mut b = prog.snapshot();
-        let (x, y) = (a.solve(ipm_tight()), b.solve_clarabel(tight()));
+        let (x, y) = (a.solve(tight()), b.solve_clarabel(tight()));
         assert_eq!(x.is_solved(), y.is_solved(), "{label}");
     }
     println!("random programs: {tally:?}");
@@ -302,30 +288,19 @@ fn warm_starts_agree_with_cold_starts() {
     }
 }
 
-fn scenario_programs(file: &str) -> Vec<ConicProgram> {
+/// A shipped scenario, from `scenarios/`.
+fn load(file: &str) -> Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../scenarios")
         .join(file);
     let text = std::fs::read_to_string(&path).unwrap();
-    let scenario = Scenario::from_toml::<&str>(&text, file, &[]).unwrap();
-    let plant: &dyn Plant = scenario.plant.as_ref();
-    let mut filter = SafetyFilter::new(
-        plant,
-        scenario.task.clone(),
-        scenario.settings.clone(),
-        scenario.bounds.clone(),
-    )
-    .unwrap();
-    let (_, programs) = record_programs(|| {
-        simulate(
-            plant,
-            &mut filter,
-            &scenario.reference,
-            &scenario.initial_state,
-            scenario.duration,
-        )
-        .unwrap()
-    });
+    Scenario::from_toml::<&str>(&text, file, &[]).unwrap()
+}
+
+fn scenario_programs(file: &str) -> Vec<ConicProgram> {
+    let scenario = load(file);
+    let mut filter = scenario.filter().unwrap();
+    let (_, programs) = record_programs(|| scenario.simulate(&mut filter).unwrap());
     programs
 }
 
@@ -387,31 +362,9 @@ fn closed_loop(
     solver: ConicSolver,
     tol: Option<f64>,
 ) -> (bcbf::monitor::Verdict, Vec<f64>) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../scenarios")
-        .join(file);
-    let text = std::fs::read_to_string(&path).unwrap();
-    let scenario = Scenario::from_toml::<&str>(&text, file, &[]).unwrap();
-    let plant: &dyn Plant = scenario.plant.as_ref();
-    let mut filter = SafetyFilter::new(
-        plant,
-        scenario.task.clone(),
-        scenario.settings.clone(),
-        scenario.bounds.clone(),
-    )
-    .unwrap();
-    let mut sim = || {
-        with_solver(solver, || {
-            simulate(
-                plant,
-                &mut filter,
-                &scenario.reference,
-                &scenario.initial_state,
-                scenario.duration,
-            )
-            .unwrap()
-        })
-    };
+    let scenario = load(file);
+    let mut filter = scenario.filter().unwrap();
+    let mut sim = || with_solver(solver, || scenario.simulate(&mut filter).unwrap());
     let run = match tol {
         Some(tol) => with_tolerance(tol, sim),
         None => sim(),

@@ -3,10 +3,8 @@
 //! and each target reached. Also the model selection of scenario files: each kind builds its
 //! model, and parameters are checked per kind.
 
-use bcbf::filter::SafetyFilter;
 use bcbf::monitor;
 use bcbf::scenario::{Scenario, MODEL_KINDS};
-use bcbf::sim::simulate;
 use bcbf::spec::Temporal;
 use std::path::Path;
 
@@ -16,22 +14,7 @@ fn run_scenario(file: &str) {
         .join(file);
     let text = std::fs::read_to_string(&path).unwrap();
     let scenario = Scenario::from_toml::<&str>(&text, file, &[]).unwrap();
-    let plant = scenario.plant.as_ref();
-    let mut filter = SafetyFilter::new(
-        plant,
-        scenario.task.clone(),
-        scenario.settings.clone(),
-        scenario.bounds.clone(),
-    )
-    .unwrap();
-    let run = simulate(
-        plant,
-        &mut filter,
-        &scenario.reference,
-        &scenario.initial_state,
-        scenario.duration,
-    )
-    .unwrap();
+    let run = scenario.simulate(&mut scenario.filter().unwrap()).unwrap();
     let verdict = monitor::evaluate(&scenario.task, &run.sample_times, &run.samples).unwrap();
     assert!(verdict.satisfied, "{file}: {verdict:?}");
     for part in &verdict.parts {

@@ -215,9 +215,6 @@ pub struct MpcBackup {
     /// The constraints of the current subproblem that hold a linearized convex term (each a
     /// restriction of the true constraint), as spans of the program's cones.
     linearized: Vec<(ConeMark, ConeMark)>,
-    /// Whether the current subproblem's only approximations are those restrictions, so that a
-    /// solution at which they are all inactive solves the true problem.
-    certifiable: bool,
     set: Vec<usize>,
     prev_set: Vec<usize>,
     grad: Vec<f64>,
@@ -262,7 +259,6 @@ impl MpcBackup {
             shifted: BackupPlan::new(n, m, k),
             slacks: Vec::new(),
             linearized: Vec::new(),
-            certifiable: false,
             set: Vec::new(),
             prev_set: Vec::new(),
             grad: vec![0.0; n],
@@ -577,7 +573,7 @@ impl MpcBackup {
             bounds,
             ..
         } = *p;
-        self.build(p);
+        let certifiable = self.build(p);
         let (status, _) = self
             .program
             .solve_into(&self.conic_settings, &mut self.solution);
@@ -610,7 +606,7 @@ impl MpcBackup {
             &mut self.scratch,
         );
         let reaches = self.soft_terminal || h >= -TERMINAL_TOLERANCE;
-        let certified = self.certifiable
+        let certified = certifiable
             && self
                 .linearized
                 .iter()
@@ -622,8 +618,10 @@ impl MpcBackup {
         })
     }
 
-    /// Builds the convex subproblem around `self.iterate`.
-    fn build<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) {
+    /// Builds the convex subproblem around `self.iterate`; returns whether its only approximations
+    /// are the linearizations recorded in `self.linearized` (each a restriction of the true
+    /// constraint), so that a solution at which they are all inactive solves the true problem.
+    fn build<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) -> bool {
         let Problem {
             plant,
             x,
@@ -650,7 +648,7 @@ impl MpcBackup {
         self.linearized.clear();
         // Linear dynamics are exact; a trust region means expression predicates, whose
         // linearizations are not restrictions; a relaxed solve leaves constraints out.
-        self.certifiable = plant.is_linear() && !self.trust.is_finite() && !self.relax;
+        let mut certifiable = plant.is_linear() && !self.trust.is_finite() && !self.relax;
         let slacks = &mut self.slacks;
         let linearized = &mut self.linearized;
         let relax = self.relax;
@@ -804,7 +802,7 @@ impl MpcBackup {
             }
             // (17e) on the smooth value the filter uses, linearized (hard).
             None => {
-                self.certifiable = false;
+                certifiable = false;
                 let xb = lin.state(k_stages);
                 let h = self.target.smooth_value(xb, kappa, grad, scratch);
                 let e = linear_model(h, grad, node(k_stages), xb);
@@ -866,7 +864,7 @@ impl MpcBackup {
                     None if relax => {}
                     None => {
                         // Several predicates or a box: the smooth h_G, linearized, softened.
-                        self.certifiable = false;
+                        certifiable = false;
                         // `set` is not empty and holds only parts with predicates, so h_G exists.
                         let xk = lin.state(k);
                         if let Some(h) = always.value_grad_with(xk, lo, hi, grad, scratch) {
@@ -887,6 +885,7 @@ impl MpcBackup {
             }
             std::mem::swap(prev_set, set);
         }
+        certifiable
     }
 }
 

@@ -1407,7 +1407,7 @@ fn soc_w(eta: f64, w: &[f64], x: &[f64], out: &mut [f64], inverse: bool) {
 
 /// `√(x₀² − ‖x₁‖²)`, or 0 outside the cone's interior.
 fn jnorm(x: &[f64]) -> f64 {
-    let t: f64 = x[1..].iter().map(|v| v * v).sum::<f64>().sqrt();
+    let t = tail_norm(x);
     if x[0] <= t {
         return 0.0;
     }
@@ -1424,11 +1424,7 @@ fn shift_into_cone(x: &mut [f64], cones: &Cones) {
     }
     let mut r0 = ml;
     for &dim in &cones.socs {
-        let t: f64 = x[r0 + 1..r0 + dim]
-            .iter()
-            .map(|v| v * v)
-            .sum::<f64>()
-            .sqrt();
+        let t = tail_norm(&x[r0..r0 + dim]);
         alpha = alpha.max(t - x[r0]);
         r0 += dim;
     }
@@ -1445,6 +1441,11 @@ fn shift_into_cone(x: &mut [f64], cones: &Cones) {
     }
 }
 
+/// `‖(x₁, …)‖₂`, the norm of a cone vector's tail.
+fn tail_norm(x: &[f64]) -> f64 {
+    x[1..].iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
 /// Moves `x` (a previous solution's slacks or multipliers) into the interior for a warm start:
 /// nonnegative entries to at least `shift`, each cone's first entry to at least `shift` above the
 /// norm of the rest.
@@ -1455,11 +1456,7 @@ fn warm_into_cone(x: &mut [f64], cones: &Cones, shift: f64) {
     }
     let mut r0 = ml;
     for &dim in &cones.socs {
-        let t: f64 = x[r0 + 1..r0 + dim]
-            .iter()
-            .map(|v| v * v)
-            .sum::<f64>()
-            .sqrt();
+        let t = tail_norm(&x[r0..r0 + dim]);
         x[r0] = x[r0].max(t + shift);
         r0 += dim;
     }
