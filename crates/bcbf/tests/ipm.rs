@@ -11,6 +11,7 @@ use bcbf::backup::conic::{
 use bcbf::monitor;
 use bcbf::scenario::Scenario;
 use clarabel::solver::{DefaultSettings, SolverStatus};
+use nalgebra::{DMatrix, DVector};
 use std::path::Path;
 
 struct Rng(u64);
@@ -406,5 +407,161 @@ fn check_closed_loop(tol: Option<f64>, bound: f64) {
             (Some(s), Some(t)) => assert!((s - t).abs() <= 1e-6),
             (s, t) => assert_eq!(s, t),
         }
+    }
+}
+
+/// An optimum of `prog` found independently of both interior-point solvers: active-set
+/// iterations on the dense KKT system of the linear rows (LU with partial pivoting; an SVD
+/// least-squares solve where the active rows are dependent), started from the rows nearly active
+/// at `start`. The cones are left out, so a program qualifies only when the point found holds every
+/// cone as well. The point returned is verified: every row and cone holds to 1e-9 and every
+/// multiplier of an active row is ≥ −1e-10, so it satisfies the KKT conditions of the whole
+/// program (the cones' multipliers zero), which for a convex program make it an optimum.
+fn exact_solution(prog: &ConicProgram, start: &[f64]) -> Option<Vec<f64>> {
+    let n = prog.variables();
+    let (p, q) = prog.costs();
+    let (eq, ineq) = (prog.equalities(), prog.inequalities());
+    let mut active: Vec<bool> = ineq.iter().map(|e| e.value(start) < 1e-7).collect();
+    for _ in 0..50 {
+        let rows: Vec<&Affine> = eq
+            .iter()
+            .chain(ineq.iter().zip(&active).filter(|(_, &a)| a).map(|(e, _)| e))
+            .collect();
+        let m = rows.len();
+        // [P −Cᵀ; C 0] (z, λ) = (−q, −c) for the rows C z + c = 0.
+        let mut k = DMatrix::<f64>::zeros(n + m, n + m);
+        let mut b = DVector::<f64>::zeros(n + m);
+        for i in 0..n {
+            k[(i, i)] = p[i];
+            b[i] = -q[i];
+        }
+        for (r, e) in rows.iter().enumerate() {
+            for &(j, v) in &e.terms {
+                k[(n + r, j)] += v;
+                k[(j, n + r)] -= v;
+            }
+            b[n + r] = -e.constant;
+        }
+        let solves = |x: &DVector<f64>| (&k * x - &b).amax() <= 1e-10 * (1.0 + b.amax());
+        let x = match k.clone().lu().solve(&b).filter(solves) {
+            Some(x) => x,
+            None => k.clone().svd(true, true).solve(&b, 1e-13).ok()?,
+        };
+        let z = &x.as_slice()[..n];
+        // Add the most violated row left out, else drop the most negative multiplier.
+        let violated = (0..ineq.len())
+            .filter(|&r| !active[r])
+            .map(|r| (ineq[r].value(z), r))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((_, r)) = violated.filter(|&(v, _)| v < -1e-10) {
+            active[r] = true;
+            continue;
+        }
+        let negative = (0..ineq.len())
+            .filter(|&r| active[r])
+            .zip(eq.len()..)
+            .map(|(r, slot)| (x[n + slot], r))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((_, r)) = negative.filter(|&(l, _)| l < -1e-10) {
+            active[r] = false;
+            continue;
+        }
+        return (prog.violation(z) <= 1e-9).then(|| z.to_vec());
+    }
+    None
+}
+
+/// The distance of `z` from `exact`, relative to max(1, ‖exact‖∞).
+fn distance(z: &[f64], exact: &[f64]) -> f64 {
+    let scale = exact.iter().fold(1.0_f64, |m, v| m.max(v.abs()));
+    z.iter()
+        .zip(exact)
+        .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()))
+        / scale
+}
+
+/// The median, 90th percentile and largest of `d`.
+fn spread(d: &mut [f64]) -> [f64; 3] {
+    d.sort_by(f64::total_cmp);
+    let at = |f: f64| d[((d.len() - 1) as f64 * f).round() as usize];
+    [at(0.5), at(0.9), at(1.0)]
+}
+
+/// Every convex subproblem of two scenarios' closed loops against its exact optimum
+/// ([`exact_solution`]). The MPC's programs are nearly flat in some inputs (the last stages' inputs
+/// move only the terminal state, by Δ²/2 per unit) and have bounds active with multipliers near
+/// zero, so an interior-point solution approaches the optimum only as fast as its tolerance lets the
+/// complementarity of those rows go to zero: neither solver's solution is within 1e-6 of the
+/// optimum at the MPC's tolerance, and Clarabel's is not at any tolerance it reaches. At each
+/// tolerance ours is the closer in median, within 1.25× of Clarabel in the 90th percentile
+/// (printed; BENCHMARKS.md quotes them), and at 1e-12 its median distance is below 1e-6. Its
+/// objective is within the tolerance of the optimum's at every tolerance (relative).
+#[test]
+fn scenario_subproblems_approach_their_exact_optima() {
+    for file in ["paper.toml", "three_obstacles.toml"] {
+        let programs = scenario_programs(file);
+        let exact: Vec<Option<Vec<f64>>> = programs
+            .iter()
+            .map(|prog| {
+                let start = match prog.snapshot().solve_ipm(&at_tolerance(1e-12)) {
+                    Some(sol) => sol.z,
+                    None => prog.snapshot().solve_clarabel(tight()).z,
+                };
+                exact_solution(prog, &start)
+            })
+            .collect();
+        let found = exact.iter().filter(|e| e.is_some()).count();
+        println!("{file}: {} programs, {found} exact optima", programs.len());
+        assert!(found * 100 >= programs.len() * 99, "{file}: {found}");
+        for tol in [1e-9, 1e-10, 1e-12] {
+            let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+            // The most either solution's objective is above the optimum's, relative.
+            let mut above = [0.0_f64; 2];
+            for (prog, exact) in programs.iter().zip(&exact) {
+                let Some(exact) = exact else { continue };
+                let Some(a) = prog.snapshot().solve_ipm(&at_tolerance(tol)) else {
+                    continue;
+                };
+                let b = prog.snapshot().solve_clarabel(at_tolerance(tol));
+                if a.is_solved() && b.is_solved() {
+                    ours.push(distance(&a.z, exact));
+                    theirs.push(distance(&b.z, exact));
+                    let f = prog.objective(exact);
+                    for (m, z) in above.iter_mut().zip([&a.z, &b.z]) {
+                        *m = m.max((prog.objective(z) - f) / f.abs().max(1.0));
+                    }
+                }
+            }
+            assert!(ours.len() * 100 >= found * 95, "{file} at {tol:e}");
+            let (a, b) = (spread(&mut ours), spread(&mut theirs));
+            let show = |v: [f64; 3]| format!("{:.1e} / {:.1e} / {:.1e}", v[0], v[1], v[2]);
+            println!(
+                "{file} at {tol:e}: distance to the optimum (median / p90 / max): ours {}, Clarabel {}; objective above the optimum at most {:.1e} (ours), {:.1e}",
+                show(a),
+                show(b),
+                above[0],
+                above[1]
+            );
+            assert!(
+                a[0] <= b[0] && a[1] <= 1.25 * b[1],
+                "{file} at {tol:e}: {a:?} vs {b:?}"
+            );
+            // What the plan is worth is settled to the tolerance even where the inputs are not.
+            assert!(above[0] <= tol, "{file} at {tol:e}: {above:?}");
+            if tol <= 1e-12 {
+                assert!(a[0] <= 1e-6, "{file}: {a:?}");
+            }
+        }
+    }
+}
+
+/// Both solvers' settings at one tolerance for gap and feasibility.
+fn at_tolerance(tol: f64) -> DefaultSettings<f64> {
+    DefaultSettings {
+        tol_gap_abs: tol,
+        tol_gap_rel: tol,
+        tol_feas: tol,
+        max_iter: 400,
+        ..quiet_settings()
     }
 }

@@ -535,6 +535,26 @@ impl ConicProgram {
         }
     }
 
+    /// The equality rows (`e = 0`).
+    pub fn equalities(&self) -> &[Affine] {
+        &self.eq
+    }
+
+    /// The inequality rows (`e ≥ 0`).
+    pub fn inequalities(&self) -> &[Affine] {
+        &self.ineq
+    }
+
+    /// The second-order cones' rows, a slice per cone (`e₀ ≥ ‖(e₁, …)‖`).
+    pub fn cones(&self) -> impl Iterator<Item = &[Affine]> + '_ {
+        self.socs.iter()
+    }
+
+    /// The objective's diagonal `P` and linear term `q` (`½ zᵀPz + qᵀz`).
+    pub fn costs(&self) -> (&[f64], &[f64]) {
+        (&self.p_diag, &self.q)
+    }
+
     /// The objective `½ zᵀPz + qᵀz` at `z`.
     pub fn objective(&self, z: &[f64]) -> f64 {
         (0..self.n)
