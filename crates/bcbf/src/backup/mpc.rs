@@ -73,10 +73,11 @@ const SLACK_TOLERANCE: f64 = 1e-7;
 const DEFECT_REJECT: f64 = 0.5;
 
 /// Linear plants: the iterations also stop when the plan's objective (17a) changes by less than
-/// this, relative. The programs are nearly flat in the inputs (regularization [`REGULARIZATION`]),
-/// so solutions within the solver's tolerances can differ in the inputs by more than
-/// `scp_tolerance` while the plan's worth does not change; a step that still improves the plan
-/// changes it by far more.
+/// this, relative. The programs have input bounds active with multipliers near zero (the last
+/// stages' inputs move only the terminal state), which an interior-point solution approaches only
+/// as its complementarity vanishes, so solutions within the solver's tolerances can differ in the
+/// inputs by more than `scp_tolerance` while the plan's worth does not change; a step that still
+/// improves the plan changes it by far more.
 const LINEAR_SETTLE: f64 = 1e-6;
 
 /// Smallest margin, in the units of the constraint rows, for which a linearized constraint counts as
