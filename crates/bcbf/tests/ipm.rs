@@ -185,8 +185,8 @@ fn random_program(prog: &mut ConicProgram, rng: &mut Rng) {
 /// on every one it decides; through `ConicProgram::solve` (Clarabel for the undecided) the statuses
 /// agree on all. Measured: 1,227 solved, 771 infeasible, 1 undecided (a numerical error at a cone's
 /// boundary, handed to Clarabel), 1 that Clarabel solves only to `AlmostSolved`; the solutions agree
-/// to 7.5e-6 relative (the minimizer is determined only to √(gap / curvature) by either solver's
-/// stopping test) and the objectives to 8.2e-11.
+/// to 7.5e-6 relative, which is Clarabel's distance from the optimum (ours is polished,
+/// [`polished_random_programs_are_exact`]), and the objectives to 8.2e-11.
 #[test]
 fn random_programs_agree_with_clarabel() {
     let mut rng = Rng(11);
@@ -306,7 +306,9 @@ fn scenario_programs(file: &str) -> Vec<ConicProgram> {
 }
 
 /// Every convex subproblem of every shipped scenario's closed loop: same status whenever the
-/// structured solver decides, objectives within 1e-6 relative (measured in the printout).
+/// structured solver decides, objectives within 1e-6 relative, solutions within 1e-2 (measured in
+/// the printout; the solutions' difference is Clarabel's distance from the optimum,
+/// [`scenario_subproblems_reach_their_exact_optima`]).
 #[test]
 fn scenario_subproblems_agree_with_clarabel() {
     for file in [
@@ -488,16 +490,18 @@ fn spread(d: &mut [f64]) -> [f64; 3] {
 }
 
 /// Every convex subproblem of two scenarios' closed loops against its exact optimum
-/// ([`exact_solution`]). The MPC's programs are nearly flat in some inputs (the last stages' inputs
-/// move only the terminal state, by Δ²/2 per unit) and have bounds active with multipliers near
-/// zero, so an interior-point solution approaches the optimum only as fast as its tolerance lets the
-/// complementarity of those rows go to zero: neither solver's solution is within 1e-6 of the
-/// optimum at the MPC's tolerance, and Clarabel's is not at any tolerance it reaches. At each
-/// tolerance ours is the closer in median, within 1.25× of Clarabel in the 90th percentile
-/// (printed; BENCHMARKS.md quotes them), and at 1e-12 its median distance is below 1e-6. Its
-/// objective is within the tolerance of the optimum's at every tolerance (relative).
+/// ([`exact_solution`]), for the structured solver with its polish (the default), without it, and
+/// Clarabel. The MPC's programs have input bounds active with multipliers near zero (the last
+/// stages' inputs move only the terminal state), which an interior point reaches only as its
+/// complementarity vanishes: unpolished, neither interior-point solution is within 1e-6 of the
+/// optimum on most programs, and Clarabel's is not at any tolerance it reaches. Polished, ours is
+/// within 1e-6 of the optimum on at least 99 % of the programs at the MPC's tolerance 1e-9 (all
+/// but one of the paper's 599) and on every program at 1e-10 and 1e-12, and its objective is
+/// within the tolerance of the optimum's. Unpolished, ours is the closer to the optimum in median,
+/// within 1.25× of Clarabel in the 90th percentile. All figures are printed; BENCHMARKS.md quotes
+/// them.
 #[test]
-fn scenario_subproblems_approach_their_exact_optima() {
+fn scenario_subproblems_reach_their_exact_optima() {
     for file in ["paper.toml", "three_obstacles.toml"] {
         let programs = scenario_programs(file);
         let exact: Vec<Option<Vec<f64>>> = programs
@@ -514,45 +518,105 @@ fn scenario_subproblems_approach_their_exact_optima() {
         println!("{file}: {} programs, {found} exact optima", programs.len());
         assert!(found * 100 >= programs.len() * 99, "{file}: {found}");
         for tol in [1e-9, 1e-10, 1e-12] {
-            let (mut ours, mut theirs) = (Vec::new(), Vec::new());
-            // The most either solution's objective is above the optimum's, relative.
-            let mut above = [0.0_f64; 2];
+            // Distances to the optimum: polished, unpolished, Clarabel.
+            let mut d = [Vec::new(), Vec::new(), Vec::new()];
+            // The most each solution's objective is above the optimum's, relative.
+            let mut above = [0.0_f64; 3];
             for (prog, exact) in programs.iter().zip(&exact) {
                 let Some(exact) = exact else { continue };
-                let Some(a) = prog.snapshot().solve_ipm(&at_tolerance(tol)) else {
+                let mut unpolished = prog.snapshot();
+                unpolished.set_polish(false);
+                let (Some(a), Some(b)) = (
+                    prog.snapshot().solve_ipm(&at_tolerance(tol)),
+                    unpolished.solve_ipm(&at_tolerance(tol)),
+                ) else {
                     continue;
                 };
-                let b = prog.snapshot().solve_clarabel(at_tolerance(tol));
-                if a.is_solved() && b.is_solved() {
-                    ours.push(distance(&a.z, exact));
-                    theirs.push(distance(&b.z, exact));
-                    let f = prog.objective(exact);
-                    for (m, z) in above.iter_mut().zip([&a.z, &b.z]) {
-                        *m = m.max((prog.objective(z) - f) / f.abs().max(1.0));
-                    }
+                let c = prog.snapshot().solve_clarabel(at_tolerance(tol));
+                if !(a.is_solved() && b.is_solved() && c.is_solved()) {
+                    continue;
+                }
+                let f = prog.objective(exact);
+                for (k, z) in [&a.z, &b.z, &c.z].into_iter().enumerate() {
+                    d[k].push(distance(z, exact));
+                    above[k] = above[k].max((prog.objective(z) - f) / f.abs().max(1.0));
                 }
             }
-            assert!(ours.len() * 100 >= found * 95, "{file} at {tol:e}");
-            let (a, b) = (spread(&mut ours), spread(&mut theirs));
+            let count = d[0].len();
+            assert!(count * 100 >= found * 95, "{file} at {tol:e}");
+            let far = d[0].iter().filter(|&&v| v > 1e-6).count();
+            let [polished, unpolished, clarabel] = d.map(|mut v| spread(&mut v));
             let show = |v: [f64; 3]| format!("{:.1e} / {:.1e} / {:.1e}", v[0], v[1], v[2]);
             println!(
-                "{file} at {tol:e}: distance to the optimum (median / p90 / max): ours {}, Clarabel {}; objective above the optimum at most {:.1e} (ours), {:.1e}",
-                show(a),
-                show(b),
+                "{file} at {tol:e}: distance to the optimum (median / p90 / max): polished {}, \
+                 unpolished {}, Clarabel {}; {far} of {count} polished beyond 1e-6; objective above \
+                 the optimum at most {:.1e} / {:.1e} / {:.1e}",
+                show(polished),
+                show(unpolished),
+                show(clarabel),
                 above[0],
-                above[1]
+                above[1],
+                above[2]
+            );
+            if tol >= 1e-9 {
+                assert!(far * 100 <= count, "{file} at {tol:e}: {far} of {count}");
+            } else {
+                assert!(polished[2] <= 1e-6, "{file} at {tol:e}: {polished:?}");
+            }
+            assert!(
+                above[0] <= tol && above[1] <= tol,
+                "{file} at {tol:e}: {above:?}"
             );
             assert!(
-                a[0] <= b[0] && a[1] <= 1.25 * b[1],
-                "{file} at {tol:e}: {a:?} vs {b:?}"
+                unpolished[0] <= clarabel[0] && unpolished[1] <= 1.25 * clarabel[1],
+                "{file} at {tol:e}: {unpolished:?} vs {clarabel:?}"
             );
-            // What the plan is worth is settled to the tolerance even where the inputs are not.
-            assert!(above[0] <= tol, "{file} at {tol:e}: {above:?}");
-            if tol <= 1e-12 {
-                assert!(a[0] <= 1e-6, "{file}: {a:?}");
-            }
         }
     }
+}
+
+/// The polish on the random programs of [`random_programs_agree_with_clarabel`]: wherever the
+/// exact optimum is found (the cones inactive there; 644 of the 1,227 solved), the polished
+/// solution at the MPC's 1e-9 is within 1e-6 of it (measured 1.6e-11, unpolished 2.3e-5), and at
+/// least 90 % of those solves take their polish (measured all).
+#[test]
+fn polished_random_programs_are_exact() {
+    let mut rng = Rng(11);
+    let mut prog = ConicProgram::default();
+    let (mut checked, mut worst, mut unpolished_worst) = (0, 0.0_f64, 0.0_f64);
+    let mut solver = ConicProgram::default();
+    for _ in 0..2000 {
+        random_program(&mut prog, &mut rng);
+        let Some(a) = prog.snapshot().solve_ipm(&at_tolerance(1e-12)) else {
+            continue;
+        };
+        if !a.is_solved() {
+            continue;
+        }
+        let Some(exact) = exact_solution(&prog, &a.z) else {
+            continue;
+        };
+        solver.load(&prog);
+        let Some(b) = solver.solve_ipm(&quiet_settings()) else {
+            continue;
+        };
+        let mut plain = prog.snapshot();
+        plain.set_polish(false);
+        let c = plain
+            .solve_ipm(&quiet_settings())
+            .expect("decided with the polish");
+        checked += 1;
+        worst = worst.max(distance(&b.z, &exact));
+        unpolished_worst = unpolished_worst.max(distance(&c.z, &exact));
+    }
+    let (tried, taken) = solver.polish_counts();
+    println!(
+        "random programs: {checked} with an exact optimum; polished within {worst:.1e} of it \
+         (unpolished {unpolished_worst:.1e}); {taken} of {tried} polishes taken"
+    );
+    assert!(checked >= 500, "{checked}");
+    assert!(worst <= 1e-6, "{worst}");
+    assert!(taken * 10 >= tried * 9, "{taken} of {tried}");
 }
 
 /// Both solvers' settings at one tolerance for gap and feasibility.

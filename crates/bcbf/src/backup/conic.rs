@@ -189,6 +189,8 @@ pub struct ConicProgram {
     cache: SolverCache,
     solver: ConicSolver,
     warm_start: bool,
+    /// Whether the structured solver's polish is off (it is on by default).
+    no_polish: bool,
     ipm: IpmWork,
 }
 
@@ -618,6 +620,17 @@ impl ConicProgram {
         self.warm_start = on;
     }
 
+    /// Whether the structured solver polishes its solutions on their active rows (default on). See
+    /// [`ipm::Ipm::solve`].
+    pub fn set_polish(&mut self, on: bool) {
+        self.no_polish = !on;
+    }
+
+    /// The structured solver's polishes tried, and those whose point it took.
+    pub fn polish_counts(&self) -> (usize, usize) {
+        (self.ipm.solver.polishes, self.ipm.solver.polished)
+    }
+
     /// The structured solver's warm starts and, of those, the ones solved again from a cold start.
     pub fn warm_counts(&self) -> (usize, usize) {
         (self.ipm.solver.warm_starts, self.ipm.solver.warm_restarts)
@@ -681,6 +694,7 @@ impl ConicProgram {
                 tol_gap_rel: tol(settings.tol_gap_rel),
                 tol_infeas_abs: settings.tol_infeas_abs,
                 warm_start: self.warm_start,
+                polish: !self.no_polish,
             };
             if let Some(out) = self.solve_ipm_into(&ipm_settings, z) {
                 self.ipm.finished += 1;
@@ -710,6 +724,7 @@ impl ConicProgram {
             tol_gap_rel: settings.tol_gap_rel,
             tol_infeas_abs: settings.tol_infeas_abs,
             warm_start: self.warm_start,
+            polish: !self.no_polish,
         };
         let mut z = Vec::new();
         let (status, iterations) = self.solve_ipm_into(&ipm_settings, &mut z)?;

@@ -20,6 +20,20 @@
 //! be multiplied by `W²` (up to 1e12 near the solution) in `dy`. After the first solve of a given
 //! structure nothing is allocated.
 //!
+//! Solutions are polished: once the iterate meets the tolerances 1000 times looser (and again at
+//! the tolerances themselves if that failed), the program is solved with the nonnegative rows the
+//! iterate holds active (`y > s`) as equalities and the rest left out, on the same envelope with
+//! the active rows weighted `1/δ` and refinement on the exact system; rows the point violates join
+//! the active set and rows with negative multipliers leave it (at most 6 rounds). The polished point
+//! is taken only if it passes the same stopping test as an iterate, so it never loosens what
+//! "solved" means; it then holds complementarity exactly. This matters for the MPC's programs,
+//! whose input bounds are active with multipliers near zero: an interior point reaches such a bound
+//! only as its complementarity vanishes, so at the MPC's tolerance of 1e-9 single inputs sat up to
+//! 2e-2 (relative to scale) from the optimum, where polished solutions are within 1e-6 of it on all
+//! but one of the paper run's 599 programs (BENCHMARKS.md). A polish costs one factorization per
+//! round, and the early one saves the last iterations (paper run: 1 % fewer instructions). Programs
+//! with an active cone are not polished.
+//!
 //! Termination follows Clarabel's criteria (feasibility residuals relative to the data and iterate
 //! sizes, absolute or relative duality gap). Primal infeasibility is reported on a scale-free Farkas
 //! certificate: `bᵀy < −ε_abs` and `‖Aᵀy‖₂ ≤ 1e-6 · (−bᵀy)` with `y` in the dual cone, so that no
@@ -59,6 +73,8 @@ pub struct IpmSettings {
     /// Start from the previous solution when the previous solve was of the same structure and
     /// solved it (see [`Ipm::solve`]).
     pub warm_start: bool,
+    /// Polish the solution on its active rows (see [`Ipm::solve`]).
+    pub polish: bool,
 }
 
 impl Default for IpmSettings {
@@ -70,6 +86,7 @@ impl Default for IpmSettings {
             tol_gap_rel: 1e-8,
             tol_infeas_abs: 1e-8,
             warm_start: false,
+            polish: true,
         }
     }
 }
@@ -433,6 +450,55 @@ pub struct Ipm {
     pub analyses: usize,
     /// Refinement corrections made (over all solves).
     pub refinements: usize,
+    /// Polishes tried.
+    pub polishes: usize,
+    /// Polished points taken.
+    pub polished: usize,
+}
+
+/// The objectives, sizes and residual norms of an iterate ([`Ipm::measure`]).
+#[derive(Debug, Clone, Copy)]
+struct Measure {
+    pobj: f64,
+    dobj: f64,
+    /// `bᵀy` over all rows.
+    by: f64,
+    /// `sᵀy`.
+    sy: f64,
+    nz: f64,
+    ns: f64,
+    ny: f64,
+    res_p: f64,
+    res_d: f64,
+}
+
+impl Measure {
+    /// Primal and dual feasibility to `tol_feas`, relative to the data and iterate sizes.
+    fn feasible(&self, settings: &IpmSettings, norm_b: f64, norm_q: f64) -> (bool, bool) {
+        (
+            self.res_p <= settings.tol_feas * (1.0 + norm_b + self.nz + self.ns),
+            self.res_d <= settings.tol_feas * (1.0 + norm_q + self.nz + self.ny),
+        )
+    }
+
+    /// The duality gap to the absolute or the relative tolerance.
+    fn gap_ok(&self, settings: &IpmSettings) -> bool {
+        let gap = (self.pobj - self.dobj).abs();
+        gap <= settings.tol_gap_abs
+            || gap <= settings.tol_gap_rel * self.pobj.abs().min(self.dobj.abs()).max(1.0)
+    }
+
+    /// The stopping test with every tolerance [`POLISH_LOOSE`] times larger.
+    fn loosely_solved(&self, settings: &IpmSettings, norm_b: f64, norm_q: f64) -> bool {
+        let loose = IpmSettings {
+            tol_feas: POLISH_LOOSE * settings.tol_feas,
+            tol_gap_abs: POLISH_LOOSE * settings.tol_gap_abs,
+            tol_gap_rel: POLISH_LOOSE * settings.tol_gap_rel,
+            ..*settings
+        };
+        let (p, d) = self.feasible(&loose, norm_b, norm_q);
+        p && d && self.gap_ok(&loose)
+    }
 }
 
 /// The result of a solve.
@@ -478,6 +544,15 @@ const WARM_SHIFT_MIN: f64 = 1e-6;
 const WARM_SHIFT_MAX: f64 = 0.1;
 /// Iterations a warm start may take before the solve starts again from the cold initial point.
 const WARM_ITERATIONS: u32 = 25;
+/// The regularization `δ` of the active rows in the polishing system (their weight `1/δ` in the
+/// reduced matrix; refinement removes it).
+const POLISH_DELTA: f64 = 1e-8;
+/// Refinement corrections of the polishing solve, at most.
+const POLISH_STEPS: usize = 10;
+/// Active-set corrections of a polish, at most (each one factorization).
+const POLISH_ROUNDS: usize = 6;
+/// A polish is first tried when the iterate meets the tolerances this many times larger.
+const POLISH_LOOSE: f64 = 1e3;
 
 impl Ipm {
     /// The primal solution of the last solve.
@@ -746,7 +821,8 @@ impl Ipm {
     /// adapts (0.01 at first; the MPC's successive programs differ only by the measured state and
     /// the linearization point). If that start does not finish within 25 iterations, or fails, the
     /// solve starts again from the cold initial point, so a warm start can cost time but never
-    /// changes what the solver can decide.
+    /// changes what the solver can decide. With `settings.polish` the solution is polished on its
+    /// active rows (see the module documentation).
     pub fn solve(
         &mut self,
         p_diag: &[f64],
@@ -862,44 +938,32 @@ impl Ipm {
         }
 
         let mut iter = 0;
+        // Whether a polish has been tried before the iterate met the tolerances.
+        let mut polished = false;
         loop {
-            // Residuals.
-            for (((rd, &p), &z), &q) in self.rd.iter_mut().zip(p_diag).zip(&self.z).zip(q) {
-                *rd = p * z + q;
-            }
-            self.stacked[..me].copy_from_slice(&self.ye);
-            self.stacked[me..].copy_from_slice(&self.y);
-            self.all_cols.add_t(&self.stacked, 1.0, &mut self.rd);
-            rows_times(rows, 0, &self.z, &mut self.re);
-            for (re, &b) in self.re.iter_mut().zip(&rows.b) {
-                *re -= b;
-            }
-            rows_times(rows, me, &self.z, &mut self.rp);
-            for ((rp, &s), &b) in self.rp.iter_mut().zip(&self.s).zip(&rows.b[me..]) {
-                *rp += s - b;
-            }
-            let xpx: f64 = (0..n).map(|j| p_diag[j] * self.z[j] * self.z[j]).sum();
-            let qx: f64 = q.iter().zip(&self.z).map(|(a, b)| a * b).sum();
-            let by: f64 = (0..me).map(|r| rows.b[r] * self.ye[r]).sum::<f64>()
-                + (0..mc).map(|r| rows.b[me + r] * self.y[r]).sum::<f64>();
-            let pobj = 0.5 * xpx + qx;
-            let dobj = -0.5 * xpx - by;
-            let sy: f64 = self.s.iter().zip(&self.y).map(|(a, b)| a * b).sum();
-            let inf = |v: &[f64]| v.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
-            let (nz, ns, ny) = (inf(&self.z), inf(&self.s), inf(&self.y).max(inf(&self.ye)));
-            let res_p = inf(&self.re).max(inf(&self.rp));
-            let res_d = inf(&self.rd);
-            let gap = (pobj - dobj).abs();
-            let primal_ok = res_p <= settings.tol_feas * (1.0 + norm_b + nz + ns);
-            let dual_ok = res_d <= settings.tol_feas * (1.0 + norm_q + nz + ny);
-            let gap_ok = gap <= settings.tol_gap_abs
-                || gap <= settings.tol_gap_rel * pobj.abs().min(dobj.abs()).max(1.0);
-            if primal_ok && dual_ok && gap_ok {
+            let mut m = self.measure(p_diag, q, rows, cones);
+            let (primal_ok, dual_ok) = m.feasible(settings, norm_b, norm_q);
+            if primal_ok && dual_ok && m.gap_ok(settings) {
+                if settings.polish {
+                    self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q);
+                }
                 return IpmResult {
                     status: IpmStatus::Solved,
                     iterations: iter,
                 };
             }
+            if settings.polish && !polished && m.loosely_solved(settings, norm_b, norm_q) {
+                polished = true;
+                if self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q) {
+                    return IpmResult {
+                        status: IpmStatus::Solved,
+                        iterations: iter,
+                    };
+                }
+                // The polish used the residual vectors.
+                m = self.measure(p_diag, q, rows, cones);
+            }
+            let (by, sy, res_p, res_d) = (m.by, m.sy, m.res_p, m.res_d);
             // Primal infeasibility: `bᵀy < −ε_abs` and `‖Aᵀy‖₂ < −ε bᵀy` (y is in the dual cone
             // by construction), so that ŷ = y / (−bᵀy) has bᵀŷ = −1 and ‖Aᵀŷ‖ < ε: no point with
             // ‖z‖₂ < 1/ε is feasible. The ratio is scale-free (unlike Clarabel's, which is posed
@@ -980,6 +1044,202 @@ impl Ipm {
                 return self.fail(IpmStatus::NumericalError, iter);
             }
         }
+    }
+
+    /// The residuals `r_d`, `r_e`, `r_p` of the iterate (into `rd`, `re`, `rp`) and its measures.
+    fn measure(&mut self, p_diag: &[f64], q: &[f64], rows: &Rows, cones: &Cones) -> Measure {
+        let n = q.len();
+        let me = cones.eq;
+        let mc = rows.len() - me;
+        for (((rd, &p), &z), &q) in self.rd.iter_mut().zip(p_diag).zip(&self.z).zip(q) {
+            *rd = p * z + q;
+        }
+        self.stacked[..me].copy_from_slice(&self.ye);
+        self.stacked[me..].copy_from_slice(&self.y);
+        self.all_cols.add_t(&self.stacked, 1.0, &mut self.rd);
+        rows_times(rows, 0, &self.z, &mut self.re);
+        for (re, &b) in self.re.iter_mut().zip(&rows.b) {
+            *re -= b;
+        }
+        rows_times(rows, me, &self.z, &mut self.rp);
+        for ((rp, &s), &b) in self.rp.iter_mut().zip(&self.s).zip(&rows.b[me..]) {
+            *rp += s - b;
+        }
+        let xpx: f64 = (0..n).map(|j| p_diag[j] * self.z[j] * self.z[j]).sum();
+        let qx: f64 = q.iter().zip(&self.z).map(|(a, b)| a * b).sum();
+        let by: f64 = (0..me).map(|r| rows.b[r] * self.ye[r]).sum::<f64>()
+            + (0..mc).map(|r| rows.b[me + r] * self.y[r]).sum::<f64>();
+        let inf = |v: &[f64]| v.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+        Measure {
+            pobj: 0.5 * xpx + qx,
+            dobj: -0.5 * xpx - by,
+            by,
+            sy: self.s.iter().zip(&self.y).map(|(a, b)| a * b).sum(),
+            nz: inf(&self.z),
+            ns: inf(&self.s),
+            ny: inf(&self.y).max(inf(&self.ye)),
+            res_p: inf(&self.re).max(inf(&self.rp)),
+            res_d: inf(&self.rd),
+        }
+    }
+
+    /// Polishes the iterate: solves the program with the nonnegative rows the iterate holds active
+    /// (`y > s`) as equalities and the other rows and the cones left out, on the same envelope
+    /// (the active rows weighted `1/δ`, [`POLISH_DELTA`]) with refinement on the exact system
+    /// `[P Aₑᵀ G_Aᵀ; Aₑ 0 0; G_A 0 0]`. The polished point, with its slacks and multipliers
+    /// projected on the cones, replaces the primal and equality-dual iterate if it passes the
+    /// stopping test (`settings`); it then holds complementarity exactly, where an interior point
+    /// only approaches it. Nothing changes when a cone is active (`s₀ − ‖s₁‖ ≤ y₀ − ‖y₁‖`), when
+    /// the factorization fails or when the test fails. The slacks and cone multipliers stay the
+    /// interior point's, for the next warm start.
+    #[allow(clippy::too_many_arguments)]
+    fn polish(
+        &mut self,
+        p_diag: &[f64],
+        q: &[f64],
+        rows: &Rows,
+        cones: &Cones,
+        settings: &IpmSettings,
+        m: &Measure,
+        norm_b: f64,
+        norm_q: f64,
+    ) -> bool {
+        let me = cones.eq;
+        let ml = cones.nonneg;
+        self.polishes += 1;
+        // The polished point's dual residual `r_d` enters its duality gap as `zᵀr_d`: the solve
+        // refines to the usual target, or below it as far as the gap tolerance needs.
+        let gap_allowed = settings
+            .tol_gap_abs
+            .max(settings.tol_gap_rel * m.pobj.abs().min(m.dobj.abs()).max(1.0));
+        let z1: f64 = self.z.iter().map(|v| v.abs()).sum();
+        let target =
+            (REFINE_ABS + REFINE_REL * norm_b.max(norm_q)).min(0.1 * gap_allowed / (1.0 + z1));
+        let weight = 1.0 / POLISH_DELTA.sqrt();
+        for r in 0..ml {
+            self.w[r] = if self.y[r] > self.s[r] { weight } else { 0.0 };
+        }
+        let mut r0 = ml;
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            let (s, y) = (&self.s[r0..r0 + dim], &self.y[r0..r0 + dim]);
+            if s[0] - tail_norm(s) <= y[0] - tail_norm(y) {
+                return false;
+            }
+            self.w[r0..r0 + dim].iter_mut().for_each(|w| *w = 0.0);
+            self.soc[c].eta = 0.0;
+            r0 += dim;
+        }
+        let tol_p = settings.tol_feas * (1.0 + norm_b);
+        let tol_d = settings.tol_feas * (1.0 + norm_q);
+        let mut settled = false;
+        for _ in 0..POLISH_ROUNDS {
+            if !self.factor_kkt(rows, cones) {
+                return false;
+            }
+            self.polish_solve(p_diag, q, rows, cones, target);
+            // A row left out that the point violates joins the active rows; an active row with a
+            // negative multiplier leaves them.
+            settled = true;
+            for r in 0..ml {
+                let slack = rows.b[me + r] - self.gdz[r];
+                if self.w[r] == 0.0 && slack < -tol_p {
+                    self.w[r] = weight;
+                    settled = false;
+                } else if self.w[r] > 0.0 && self.dy[r] < -tol_d {
+                    self.w[r] = 0.0;
+                    settled = false;
+                }
+            }
+            if settled {
+                break;
+            }
+        }
+        if !settled {
+            return false;
+        }
+        // The candidate: slacks h − G z, projected on the cones, and the multipliers on the
+        // orthant; tested in place of the iterate, which is put back if it fails.
+        for (((ds, &g), &b), r) in self
+            .ds
+            .iter_mut()
+            .zip(&self.gdz)
+            .zip(&rows.b[me..])
+            .zip(0..)
+        {
+            *ds = b - g;
+            if r < ml {
+                *ds = ds.max(0.0);
+            }
+        }
+        let mut r0 = ml;
+        for &dim in &cones.socs {
+            let s = &mut self.ds[r0..r0 + dim];
+            s[0] = s[0].max(tail_norm(s));
+            r0 += dim;
+        }
+        for y in &mut self.dy[..ml] {
+            *y = y.max(0.0);
+        }
+        self.swap_candidate();
+        let m = self.measure(p_diag, q, rows, cones);
+        let (primal_ok, dual_ok) = m.feasible(settings, norm_b, norm_q);
+        let accepted = primal_ok && dual_ok && m.gap_ok(settings);
+        self.swap_candidate();
+        if accepted {
+            self.z.copy_from_slice(&self.dz);
+            self.ye.copy_from_slice(&self.dye);
+            self.polished += 1;
+        }
+        accepted
+    }
+
+    /// The polishing system's solution for the current weights (`w`, factored), by refinement from
+    /// zero on the exact system until its residual is below `target` or a correction gains less
+    /// than 5×: into `dz`, `dyₑ`, `dy` and `gdz = G dz`.
+    fn polish_solve(&mut self, p_diag: &[f64], q: &[f64], rows: &Rows, cones: &Cones, target: f64) {
+        let me = cones.eq;
+        let n = q.len();
+        // The first correction is the solve of the regularized system.
+        for v in [&mut self.dz, &mut self.dye, &mut self.dy, &mut self.gdz] {
+            v.iter_mut().for_each(|x| *x = 0.0);
+        }
+        let mut previous = f64::INFINITY;
+        for _ in 0..=POLISH_STEPS {
+            let (r1, r2) = self.rhs.split_at_mut(n);
+            for (((r, &q), &p), &dz) in r1.iter_mut().zip(q).zip(p_diag).zip(&self.dz) {
+                *r = -q - p * dz;
+            }
+            self.stacked[..me].copy_from_slice(&self.dye);
+            self.stacked[me..].copy_from_slice(&self.dy);
+            self.all_cols.add_t(&self.stacked, -1.0, r1);
+            rows_times(rows, 0, &self.dz, r2);
+            for (r, &b) in r2.iter_mut().zip(&rows.b) {
+                *r = b - *r;
+            }
+            let b = &rows.b[me..];
+            for (((r, &w), &g), &b) in self.b3.iter_mut().zip(&self.w).zip(&self.gdz).zip(b) {
+                *r = if w > 0.0 { b - g } else { 0.0 };
+            }
+            let err = self
+                .rhs
+                .iter()
+                .chain(&self.b3)
+                .fold(0.0_f64, |a, v| a.max(v.abs()));
+            if err <= target || err > previous / REFINE_RATIO {
+                break;
+            }
+            previous = err;
+            self.solve_full_once(rows, cones);
+            self.add_correction(1.0);
+        }
+    }
+
+    /// Exchanges the iterate `(z, yₑ, s, y)` with `(dz, dyₑ, ds, dy)`.
+    fn swap_candidate(&mut self) {
+        std::mem::swap(&mut self.z, &mut self.dz);
+        std::mem::swap(&mut self.ye, &mut self.dye);
+        std::mem::swap(&mut self.s, &mut self.ds);
+        std::mem::swap(&mut self.y, &mut self.dy);
     }
 
     fn fail(&self, status: IpmStatus, iterations: u32) -> IpmResult {
