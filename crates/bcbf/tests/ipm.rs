@@ -376,19 +376,23 @@ fn closed_loop(
     (verdict, run.samples)
 }
 
-/// The paper's closed loop under either solver, both at the MPC's tolerances (1e-8) and both at
+/// The paper's closed loop under either solver, both at the MPC's tolerances (1e-9) and both at
 /// 1e-10: the monitor's verdict and reach times are the same; robustness and states agree to the
-/// solvers' accuracy. Measured: at 1e-8, robustness 0.1483071 (Clarabel) and 0.1483056 (ours),
-/// differing by 1.45e-6, states by 3.0e-6; at 1e-10, 0.1483062 and 0.1483060, differing by 2.3e-7,
-/// states by 5.2e-7. (Clarabel alone moves by 8.9e-7 from 1e-8 to 1e-10.)
+/// solvers' accuracy. Measured: at 1e-9, robustness 0.1483052 (Clarabel) and 0.1483062 (ours),
+/// differing by 1.0e-6, states by 9.6e-6; at 1e-10, 0.14830613 and 0.14830617, differing by 3.9e-8,
+/// states by 2.0e-7. Ours does not move between the two tolerances (its plans are polished to the
+/// subproblems' optima; measured: the same robustness to the last digit), Clarabel moves by 9.6e-7.
 #[test]
 fn paper_closed_loop_is_unchanged() {
-    for (tol, bound) in [(None, 1e-5), (Some(1e-10), 1e-6)] {
-        check_closed_loop(tol, bound);
-    }
+    let ours: Vec<f64> = [(None, 1e-5), (Some(1e-10), 1e-6)]
+        .into_iter()
+        .map(|(tol, bound)| check_closed_loop(tol, bound))
+        .collect();
+    assert!((ours[0] - ours[1]).abs() <= 1e-9, "{ours:?}");
 }
 
-fn check_closed_loop(tol: Option<f64>, bound: f64) {
+/// Checks the two solvers' closed loops at `tol` against each other; returns our robustness.
+fn check_closed_loop(tol: Option<f64>, bound: f64) -> f64 {
     let (a, xa) = closed_loop("paper.toml", ConicSolver::Clarabel, tol);
     let (b, xb) = closed_loop("paper.toml", ConicSolver::Ipm, tol);
     let dx = xa
@@ -410,6 +414,7 @@ fn check_closed_loop(tol: Option<f64>, bound: f64) {
             (s, t) => assert_eq!(s, t),
         }
     }
+    b.robustness
 }
 
 /// An optimum of `prog` found independently of both interior-point solvers: active-set
