@@ -74,10 +74,12 @@ const DEFECT_REJECT: f64 = 0.5;
 
 /// Linear plants: the iterations also stop when the plan's objective (17a) changes by less than
 /// this, relative. The programs have input bounds active with multipliers near zero (the last
-/// stages' inputs move only the terminal state), which an interior-point solution approaches only
-/// as its complementarity vanishes, so solutions within the solver's tolerances can differ in the
-/// inputs by more than `scp_tolerance` while the plan's worth does not change; a step that still
-/// improves the plan changes it by far more.
+/// stages' inputs move only the terminal state), which an unpolished interior-point solution
+/// approaches only as its complementarity vanishes, so solutions within the solver's tolerances
+/// can differ in the inputs by more than `scp_tolerance` while the plan's worth does not change (the
+/// structured solver's polish removes most of that, not all: programs with an active cone, and
+/// solves handed to Clarabel, are not polished); a step that still improves the plan changes it by
+/// far more.
 const LINEAR_SETTLE: f64 = 1e-6;
 
 /// Smallest margin, in the units of the constraint rows, for which a linearized constraint counts as

@@ -560,7 +560,9 @@ impl Ipm {
         &self.z
     }
 
-    /// The dual solution of the last solve (equality rows first, then the cone rows).
+    /// The dual solution of the last solve (equality rows first, then the cone rows). After a
+    /// polish the equality multipliers are the polished point's and the cone multipliers stay the
+    /// interior point's (the warm start's), as do the slacks.
     pub fn dual(&self) -> (&[f64], &[f64]) {
         (&self.ye, &self.y)
     }
