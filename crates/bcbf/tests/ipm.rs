@@ -214,13 +214,16 @@ fn random_programs_agree_with_clarabel() {
 }
 
 /// Warm starts (`ConicProgram::set_warm_start`, as the MPC solves): a warm-started solve reaches
-/// the cold solve's status and objective. Random programs are solved in a chain, each the previous
+/// the cold solve's status and objective, and on the scenarios' programs (polished from both
+/// starts) the same solution to 1e-6 on at least 99 % of them, with at least 80 % of the warm
+/// starts solved by the first polish from the previous active rows (measured: printed). Random programs are solved in a chain, each the previous
 /// one with its linear cost perturbed (same structure, so every solve after the first is warm),
 /// and the recorded subproblems of two scenarios are solved in their closed-loop order. Measured:
 /// objectives within 1e-9 relative of the cold solves, the same statuses, and at most a few cold
 /// restarts (printed).
 #[test]
 fn warm_starts_agree_with_cold_starts() {
+    // Checks a warm solve against a cold one; returns the solutions' distance when both solved.
     let check = |warm: &mut ConicProgram, prog: &ConicProgram, label: &str, worst: &mut f64| {
         warm.load(prog);
         let a = warm.solve(quiet_settings());
@@ -240,6 +243,9 @@ fn warm_starts_agree_with_cold_starts() {
                 "{label}: warm solution infeasible"
             );
             *worst = worst.max(d);
+            Some(distance(&a.z, &b.z))
+        } else {
+            None
         }
     };
     let mut rng = Rng(23);
@@ -257,12 +263,8 @@ fn warm_starts_agree_with_cold_starts() {
             for i in 0..n {
                 prog.add_linear_cost(i, 0.05 * link as f64 * rng.uniform(-1.0, 1.0));
             }
-            check(
-                &mut warm,
-                &prog,
-                &format!("chain {chain} link {link}"),
-                &mut worst,
-            );
+            let label = format!("chain {chain} link {link}");
+            check(&mut warm, &prog, &label, &mut worst);
         }
     }
     let (starts, restarts) = warm.warm_counts();
@@ -275,17 +277,25 @@ fn warm_starts_agree_with_cold_starts() {
         let mut warm = programs[0].snapshot();
         warm.set_warm_start(true);
         let mut worst = 0.0_f64;
+        let mut far = 0;
         for (k, prog) in programs.iter().enumerate() {
-            check(&mut warm, prog, &format!("{file} program {k}"), &mut worst);
+            let d = check(&mut warm, prog, &format!("{file} program {k}"), &mut worst);
+            far += usize::from(d.is_some_and(|d| d > 1e-6));
         }
         let (starts, restarts) = warm.warm_counts();
+        let (_, _, hot) = warm.polish_counts();
         println!(
-            "{file}: {} programs, {starts} warm starts, {restarts} restarted cold, objectives within {worst:.1e}",
+            "{file}: {} programs, {starts} warm starts ({hot} solved by the first polish), \
+             {restarts} restarted cold, objectives within {worst:.1e}, {far} solutions more than \
+             1e-6 from the cold solve's",
             programs.len()
         );
         assert!(starts * 2 >= programs.len(), "{file}: {starts} warm starts");
         assert!(restarts * 20 <= starts, "{file}: {restarts} restarts");
         assert!(worst <= 1e-7, "{file}: {worst}");
+        // Both polished to the optimum: the same solution from either start.
+        assert!(far * 100 <= programs.len(), "{file}: {far}");
+        assert!(hot * 10 >= starts * 8, "{file}: {hot} of {starts}");
     }
 }
 
@@ -614,7 +624,7 @@ fn polished_random_programs_are_exact() {
         worst = worst.max(distance(&b.z, &exact));
         unpolished_worst = unpolished_worst.max(distance(&c.z, &exact));
     }
-    let (tried, taken) = solver.polish_counts();
+    let (tried, taken, _) = solver.polish_counts();
     println!(
         "random programs: {checked} with an exact optimum; polished within {worst:.1e} of it \
          (unpolished {unpolished_worst:.1e}); {taken} of {tried} polishes taken"

@@ -626,9 +626,11 @@ impl ConicProgram {
         self.no_polish = !on;
     }
 
-    /// The structured solver's polishes tried, and those whose point it took.
-    pub fn polish_counts(&self) -> (usize, usize) {
-        (self.ipm.solver.polishes, self.ipm.solver.polished)
+    /// The structured solver's polishes tried, those whose point it took, and the warm starts
+    /// that the first polish (from the previous solution's active rows) solved.
+    pub fn polish_counts(&self) -> (usize, usize, usize) {
+        let ipm = &self.ipm.solver;
+        (ipm.polishes, ipm.polished, ipm.hot_starts)
     }
 
     /// The structured solver's warm starts and, of those, the ones solved again from a cold start.

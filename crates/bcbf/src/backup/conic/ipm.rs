@@ -30,9 +30,13 @@
 //! whose input bounds are active with multipliers near zero: an interior point reaches such a bound
 //! only as its complementarity vanishes, so at the MPC's tolerance of 1e-9 single inputs sat up to
 //! 2e-2 (relative to scale) from the optimum, where polished solutions are within 1e-6 of it on all
-//! but one of the paper run's 599 programs (BENCHMARKS.md). A polish costs one factorization per
-//! round, and the early one saves the last iterations (paper run: 1 % fewer instructions). Programs
-//! with an active cone are not polished.
+//! but one of the paper run's 599 programs (BENCHMARKS.md). Programs with an active cone are not
+//! polished.
+//!
+//! A warm-started solve first tries the polish from the previous solution's active rows, before
+//! any iteration: the MPC's successive programs mostly keep their active set, so that one polish
+//! (one or two factorizations) solves them, and the interior point runs only when it fails
+//! (paper run: 562 of 595 warm starts end there; whole-run instructions 1.41 → 0.79 G).
 //!
 //! Termination follows Clarabel's criteria (feasibility residuals relative to the data and iterate
 //! sizes, absolute or relative duality gap). Primal infeasibility is reported on a scale-free Farkas
@@ -450,10 +454,16 @@ pub struct Ipm {
     pub analyses: usize,
     /// Refinement corrections made (over all solves).
     pub refinements: usize,
+    /// The active rows of the last polished solution (`active_known`), the first guess of the
+    /// next warm-started solve.
+    active: Vec<bool>,
+    active_known: bool,
     /// Polishes tried.
     pub polishes: usize,
     /// Polished points taken.
     pub polished: usize,
+    /// Warm starts solved by the polish from the previous solution's active rows.
+    pub hot_starts: usize,
 }
 
 /// The objectives, sizes and residual norms of an iterate ([`Ipm::measure`]).
@@ -806,6 +816,7 @@ impl Ipm {
         for v in [&mut self.rhs, &mut self.rhs0, &mut self.sol, &mut self.work] {
             v.resize(n + me, 0.0);
         }
+        self.active.resize(mc, false);
         self.soc.resize(nsoc, SocScale::default());
         let maxc = (0..nsoc)
             .map(|c| self.clique_ptr[c + 1] - self.clique_ptr[c])
@@ -824,7 +835,8 @@ impl Ipm {
     /// the linearization point). If that start does not finish within 25 iterations, or fails, the
     /// solve starts again from the cold initial point, so a warm start can cost time but never
     /// changes what the solver can decide. With `settings.polish` the solution is polished on its
-    /// active rows (see the module documentation).
+    /// active rows, and a warm start first tries the previous solution's active rows (see the
+    /// module documentation).
     pub fn solve(
         &mut self,
         p_diag: &[f64],
@@ -906,6 +918,20 @@ impl Ipm {
         let norm_b = rows.b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let norm_q = q.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
 
+        let hot = warm && settings.polish && std::mem::replace(&mut self.active_known, false);
+        if hot {
+            // The previous solution's active rows first: when they are still the right ones, one
+            // polish solves the program.
+            let m = self.measure(p_diag, q, rows, cones);
+            if self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q, true) {
+                self.hot_starts += 1;
+                return IpmResult {
+                    status: IpmStatus::Solved,
+                    iterations: 0,
+                };
+            }
+        }
+        self.active_known = false;
         if warm {
             // The previous solution, its slacks and multipliers moved into the interior.
             warm_into_cone(&mut self.s, cones, self.shift);
@@ -947,7 +973,7 @@ impl Ipm {
             let (primal_ok, dual_ok) = m.feasible(settings, norm_b, norm_q);
             if primal_ok && dual_ok && m.gap_ok(settings) {
                 if settings.polish {
-                    self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q);
+                    self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q, false);
                 }
                 return IpmResult {
                     status: IpmStatus::Solved,
@@ -956,7 +982,7 @@ impl Ipm {
             }
             if settings.polish && !polished && m.loosely_solved(settings, norm_b, norm_q) {
                 polished = true;
-                if self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q) {
+                if self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q, false) {
                     return IpmResult {
                         status: IpmStatus::Solved,
                         iterations: iter,
@@ -1093,7 +1119,9 @@ impl Ipm {
     /// stopping test (`settings`); it then holds complementarity exactly, where an interior point
     /// only approaches it. Nothing changes when a cone is active (`s₀ − ‖s₁‖ ≤ y₀ − ‖y₁‖`), when
     /// the factorization fails or when the test fails. The slacks and cone multipliers stay the
-    /// interior point's, for the next warm start.
+    /// interior point's, for the next warm start. `hot`: the first guess is the last polished
+    /// solution's active set instead of the iterate's, and the polished slacks and multipliers are
+    /// kept as well (there is no interior point of this program).
     #[allow(clippy::too_many_arguments)]
     fn polish(
         &mut self,
@@ -1105,6 +1133,7 @@ impl Ipm {
         m: &Measure,
         norm_b: f64,
         norm_q: f64,
+        hot: bool,
     ) -> bool {
         let me = cones.eq;
         let ml = cones.nonneg;
@@ -1119,7 +1148,12 @@ impl Ipm {
             (REFINE_ABS + REFINE_REL * norm_b.max(norm_q)).min(0.1 * gap_allowed / (1.0 + z1));
         let weight = 1.0 / POLISH_DELTA.sqrt();
         for r in 0..ml {
-            self.w[r] = if self.y[r] > self.s[r] { weight } else { 0.0 };
+            let active = if hot {
+                self.active[r]
+            } else {
+                self.y[r] > self.s[r]
+            };
+            self.w[r] = if active { weight } else { 0.0 };
         }
         let mut r0 = ml;
         for (c, &dim) in cones.socs.iter().enumerate() {
@@ -1190,6 +1224,15 @@ impl Ipm {
         if accepted {
             self.z.copy_from_slice(&self.dz);
             self.ye.copy_from_slice(&self.dye);
+            if hot {
+                // No interior point of this program exists to keep for the next warm start.
+                self.s.copy_from_slice(&self.ds);
+                self.y.copy_from_slice(&self.dy);
+            }
+            for r in 0..ml {
+                self.active[r] = self.w[r] > 0.0;
+            }
+            self.active_known = true;
             self.polished += 1;
         }
         accepted
