@@ -36,7 +36,7 @@
 //! A warm-started solve first tries the polish from the previous solution's active rows, before
 //! any iteration: the MPC's successive programs mostly keep their active set, so that one polish
 //! (one or two factorizations) solves them, and the interior point runs only when it fails
-//! (paper run: 562 of 595 warm starts end there; whole-run instructions 1.41 → 0.79 G).
+//! (paper run: 578 of 595 warm starts end there; whole-run instructions 1.41 → 0.79 G).
 //!
 //! Termination follows Clarabel's criteria (feasibility residuals relative to the data and iterate
 //! sizes, absolute or relative duality gap). Primal infeasibility is reported on a scale-free Farkas
