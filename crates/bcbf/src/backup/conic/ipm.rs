@@ -466,6 +466,19 @@ pub struct Ipm {
     pub hot_starts: usize,
 }
 
+/// One program's data as [`Ipm::solve`] received it, with the norms its stopping test scales by.
+#[derive(Clone, Copy)]
+struct Program<'a> {
+    p_diag: &'a [f64],
+    q: &'a [f64],
+    rows: &'a Rows,
+    cones: &'a Cones,
+    settings: &'a IpmSettings,
+    /// `‖b‖∞` and `‖q‖∞`.
+    norm_b: f64,
+    norm_q: f64,
+}
+
 /// The objectives, sizes and residual norms of an iterate ([`Ipm::measure`]).
 #[derive(Debug, Clone, Copy)]
 struct Measure {
@@ -917,13 +930,22 @@ impl Ipm {
         let nu = (cones.nonneg + cones.socs.len()) as f64;
         let norm_b = rows.b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
         let norm_q = q.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let prog = Program {
+            p_diag,
+            q,
+            rows,
+            cones,
+            settings,
+            norm_b,
+            norm_q,
+        };
 
         let hot = warm && settings.polish && std::mem::replace(&mut self.active_known, false);
         if hot {
             // The previous solution's active rows first: when they are still the right ones, one
             // polish solves the program.
-            let m = self.measure(p_diag, q, rows, cones);
-            if self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q, true) {
+            let m = self.measure(&prog);
+            if self.polish(&prog, &m, true) {
                 self.hot_starts += 1;
                 return IpmResult {
                     status: IpmStatus::Solved,
@@ -969,11 +991,11 @@ impl Ipm {
         // Whether a polish has been tried before the iterate met the tolerances.
         let mut polished = false;
         loop {
-            let mut m = self.measure(p_diag, q, rows, cones);
+            let mut m = self.measure(&prog);
             let (primal_ok, dual_ok) = m.feasible(settings, norm_b, norm_q);
             if primal_ok && dual_ok && m.gap_ok(settings) {
                 if settings.polish {
-                    self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q, false);
+                    self.polish(&prog, &m, false);
                 }
                 return IpmResult {
                     status: IpmStatus::Solved,
@@ -982,14 +1004,14 @@ impl Ipm {
             }
             if settings.polish && !polished && m.loosely_solved(settings, norm_b, norm_q) {
                 polished = true;
-                if self.polish(p_diag, q, rows, cones, settings, &m, norm_b, norm_q, false) {
+                if self.polish(&prog, &m, false) {
                     return IpmResult {
                         status: IpmStatus::Solved,
                         iterations: iter,
                     };
                 }
                 // The polish used the residual vectors.
-                m = self.measure(p_diag, q, rows, cones);
+                m = self.measure(&prog);
             }
             let (by, sy, res_p, res_d) = (m.by, m.sy, m.res_p, m.res_d);
             // Primal infeasibility: `bᵀy < −ε_abs` and `‖Aᵀy‖₂ < −ε bᵀy` (y is in the dual cone
@@ -1075,7 +1097,14 @@ impl Ipm {
     }
 
     /// The residuals `r_d`, `r_e`, `r_p` of the iterate (into `rd`, `re`, `rp`) and its measures.
-    fn measure(&mut self, p_diag: &[f64], q: &[f64], rows: &Rows, cones: &Cones) -> Measure {
+    fn measure(&mut self, prog: &Program<'_>) -> Measure {
+        let Program {
+            p_diag,
+            q,
+            rows,
+            cones,
+            ..
+        } = *prog;
         let n = q.len();
         let me = cones.eq;
         let mc = rows.len() - me;
@@ -1122,19 +1151,15 @@ impl Ipm {
     /// interior point's, for the next warm start. `hot`: the first guess is the last polished
     /// solution's active set instead of the iterate's, and the polished slacks and multipliers are
     /// kept as well (there is no interior point of this program).
-    #[allow(clippy::too_many_arguments)]
-    fn polish(
-        &mut self,
-        p_diag: &[f64],
-        q: &[f64],
-        rows: &Rows,
-        cones: &Cones,
-        settings: &IpmSettings,
-        m: &Measure,
-        norm_b: f64,
-        norm_q: f64,
-        hot: bool,
-    ) -> bool {
+    fn polish(&mut self, prog: &Program<'_>, m: &Measure, hot: bool) -> bool {
+        let Program {
+            rows,
+            cones,
+            settings,
+            norm_b,
+            norm_q,
+            ..
+        } = *prog;
         let me = cones.eq;
         let ml = cones.nonneg;
         self.polishes += 1;
@@ -1172,7 +1197,7 @@ impl Ipm {
             if !self.factor_kkt(rows, cones) {
                 return false;
             }
-            self.polish_solve(p_diag, q, rows, cones, target);
+            self.polish_solve(prog, target);
             // A row left out that the point violates joins the active rows; an active row with a
             // negative multiplier leaves them.
             settled = true;
@@ -1217,7 +1242,7 @@ impl Ipm {
             *y = y.max(0.0);
         }
         self.swap_candidate();
-        let m = self.measure(p_diag, q, rows, cones);
+        let m = self.measure(prog);
         let (primal_ok, dual_ok) = m.feasible(settings, norm_b, norm_q);
         let accepted = primal_ok && dual_ok && m.gap_ok(settings);
         self.swap_candidate();
@@ -1241,7 +1266,14 @@ impl Ipm {
     /// The polishing system's solution for the current weights (`w`, factored), by refinement from
     /// zero on the exact system until its residual is below `target` or a correction gains less
     /// than 5×: into `dz`, `dyₑ`, `dy` and `gdz = G dz`.
-    fn polish_solve(&mut self, p_diag: &[f64], q: &[f64], rows: &Rows, cones: &Cones, target: f64) {
+    fn polish_solve(&mut self, prog: &Program<'_>, target: f64) {
+        let Program {
+            p_diag,
+            q,
+            rows,
+            cones,
+            ..
+        } = *prog;
         let me = cones.eq;
         let n = q.len();
         // The first correction is the solve of the regularized system.
