@@ -584,8 +584,9 @@ impl Ipm {
     }
 
     /// The dual solution of the last solve (equality rows first, then the cone rows). After a
-    /// polish the equality multipliers are the polished point's and the cone multipliers stay the
-    /// interior point's (the warm start's), as do the slacks.
+    /// polish that ended interior-point iterations the equality multipliers are the polished
+    /// point's and the cone multipliers stay the interior point's (for the next warm start), as do
+    /// the slacks; after a hot start (no iteration) all are the polished point's.
     pub fn dual(&self) -> (&[f64], &[f64]) {
         (&self.ye, &self.y)
     }
