@@ -945,8 +945,8 @@ impl Ipm {
         if hot {
             // The previous solution's active rows first: when they are still the right ones, one
             // polish solves the program.
-            let m = self.measure(&prog);
-            if self.polish(&prog, &m, true) {
+            let (pobj, dobj, _) = self.objectives(&prog);
+            if self.polish(&prog, (pobj, dobj), true) {
                 self.hot_starts += 1;
                 return IpmResult {
                     status: IpmStatus::Solved,
@@ -996,7 +996,7 @@ impl Ipm {
             let (primal_ok, dual_ok) = m.feasible(settings, norm_b, norm_q);
             if primal_ok && dual_ok && m.gap_ok(settings) {
                 if settings.polish {
-                    self.polish(&prog, &m, false);
+                    self.polish(&prog, (m.pobj, m.dobj), false);
                 }
                 return IpmResult {
                     status: IpmStatus::Solved,
@@ -1005,7 +1005,7 @@ impl Ipm {
             }
             if settings.polish && !polished && m.loosely_solved(settings, norm_b, norm_q) {
                 polished = true;
-                if self.polish(&prog, &m, false) {
+                if self.polish(&prog, (m.pobj, m.dobj), false) {
                     return IpmResult {
                         status: IpmStatus::Solved,
                         iterations: iter,
@@ -1097,6 +1097,25 @@ impl Ipm {
         }
     }
 
+    /// The primal and dual objectives of the iterate and `bᵀy` (the part of [`Ipm::measure`] a
+    /// hot start's polish needs, without the residuals).
+    fn objectives(&self, prog: &Program<'_>) -> (f64, f64, f64) {
+        let (p_diag, q, rows) = (prog.p_diag, prog.q, prog.rows);
+        let xpx: f64 = (0..q.len())
+            .map(|j| p_diag[j] * self.z[j] * self.z[j])
+            .sum();
+        let qx: f64 = q.iter().zip(&self.z).map(|(a, b)| a * b).sum();
+        let me = prog.cones.eq;
+        let by: f64 = (0..me).map(|r| rows.b[r] * self.ye[r]).sum::<f64>()
+            + self
+                .y
+                .iter()
+                .zip(&rows.b[me..])
+                .map(|(y, b)| y * b)
+                .sum::<f64>();
+        (0.5 * xpx + qx, -0.5 * xpx - by, by)
+    }
+
     /// The residuals `r_d`, `r_e`, `r_p` of the iterate (into `rd`, `re`, `rp`) and its measures.
     fn measure(&mut self, prog: &Program<'_>) -> Measure {
         let Program {
@@ -1106,9 +1125,7 @@ impl Ipm {
             cones,
             ..
         } = *prog;
-        let n = q.len();
         let me = cones.eq;
-        let mc = rows.len() - me;
         for (((rd, &p), &z), &q) in self.rd.iter_mut().zip(p_diag).zip(&self.z).zip(q) {
             *rd = p * z + q;
         }
@@ -1123,14 +1140,11 @@ impl Ipm {
         for ((rp, &s), &b) in self.rp.iter_mut().zip(&self.s).zip(&rows.b[me..]) {
             *rp += s - b;
         }
-        let xpx: f64 = (0..n).map(|j| p_diag[j] * self.z[j] * self.z[j]).sum();
-        let qx: f64 = q.iter().zip(&self.z).map(|(a, b)| a * b).sum();
-        let by: f64 = (0..me).map(|r| rows.b[r] * self.ye[r]).sum::<f64>()
-            + (0..mc).map(|r| rows.b[me + r] * self.y[r]).sum::<f64>();
+        let (pobj, dobj, by) = self.objectives(prog);
         let inf = |v: &[f64]| v.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
         Measure {
-            pobj: 0.5 * xpx + qx,
-            dobj: -0.5 * xpx - by,
+            pobj,
+            dobj,
             by,
             sy: self.s.iter().zip(&self.y).map(|(a, b)| a * b).sum(),
             nz: inf(&self.z),
@@ -1152,7 +1166,7 @@ impl Ipm {
     /// interior point's, for the next warm start. `hot`: the first guess is the last polished
     /// solution's active set instead of the iterate's, and the polished slacks and multipliers are
     /// kept as well (there is no interior point of this program).
-    fn polish(&mut self, prog: &Program<'_>, m: &Measure, hot: bool) -> bool {
+    fn polish(&mut self, prog: &Program<'_>, (pobj, dobj): (f64, f64), hot: bool) -> bool {
         let Program {
             rows,
             cones,
@@ -1168,7 +1182,7 @@ impl Ipm {
         // refines to the usual target, or below it as far as the gap tolerance needs.
         let gap_allowed = settings
             .tol_gap_abs
-            .max(settings.tol_gap_rel * m.pobj.abs().min(m.dobj.abs()).max(1.0));
+            .max(settings.tol_gap_rel * pobj.abs().min(dobj.abs()).max(1.0));
         let z1: f64 = self.z.iter().map(|v| v.abs()).sum();
         let target =
             (REFINE_ABS + REFINE_REL * norm_b.max(norm_q)).min(0.1 * gap_allowed / (1.0 + z1));
