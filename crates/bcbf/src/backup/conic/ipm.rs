@@ -1118,13 +1118,7 @@ impl Ipm {
 
     /// The residuals `r_d`, `r_e`, `r_p` of the iterate (into `rd`, `re`, `rp`) and its measures.
     fn measure(&mut self, prog: &Program<'_>) -> Measure {
-        let Program {
-            p_diag,
-            q,
-            rows,
-            cones,
-            ..
-        } = *prog;
+        let (p_diag, q, rows, cones) = (prog.p_diag, prog.q, prog.rows, prog.cones);
         let me = cones.eq;
         for (((rd, &p), &z), &q) in self.rd.iter_mut().zip(p_diag).zip(&self.z).zip(q) {
             *rd = p * z + q;
@@ -1282,13 +1276,7 @@ impl Ipm {
     /// zero on the exact system until its residual is below `target` or a correction gains less
     /// than 5×: into `dz`, `dyₑ`, `dy` and `gdz = G dz`.
     fn polish_solve(&mut self, prog: &Program<'_>, target: f64) {
-        let Program {
-            p_diag,
-            q,
-            rows,
-            cones,
-            ..
-        } = *prog;
+        let (p_diag, q, rows, cones) = (prog.p_diag, prog.q, prog.rows, prog.cones);
         let me = cones.eq;
         let n = q.len();
         // The first correction is the solve of the regularized system.
