@@ -547,11 +547,6 @@ impl ConicProgram {
         &self.ineq
     }
 
-    /// The second-order cones' rows, a slice per cone (`e₀ ≥ ‖(e₁, …)‖`).
-    pub fn cones(&self) -> impl Iterator<Item = &[Affine]> + '_ {
-        self.socs.iter()
-    }
-
     /// The objective's diagonal `P` and linear term `q` (`½ zᵀPz + qᵀz`).
     pub fn costs(&self) -> (&[f64], &[f64]) {
         (&self.p_diag, &self.q)

@@ -864,6 +864,17 @@ impl Ipm {
             self.analyse(n, rows, cones);
             self.warm = false;
         }
+        self.load(p_diag, rows, cones);
+        let inf = |v: &[f64]| v.iter().fold(0.0_f64, |a, x| a.max(x.abs()));
+        let prog = Program {
+            p_diag,
+            q,
+            rows,
+            cones,
+            settings,
+            norm_b: inf(&rows.b),
+            norm_q: inf(q),
+        };
         let warm = settings.warm_start && std::mem::replace(&mut self.warm, false);
         let mut spent = 0;
         if warm {
@@ -875,7 +886,13 @@ impl Ipm {
             if self.shift <= 0.0 {
                 self.shift = WARM_SHIFT;
             }
-            let result = self.solve_from(p_diag, q, rows, cones, &limited, true);
+            let result = self.solve_from(
+                &Program {
+                    settings: &limited,
+                    ..prog
+                },
+                true,
+            );
             if matches!(
                 result.status,
                 IpmStatus::Solved | IpmStatus::PrimalInfeasible
@@ -888,29 +905,21 @@ impl Ipm {
             self.warm_restarts += 1;
             spent = result.iterations;
         }
-        let mut result = self.solve_from(p_diag, q, rows, cones, settings, false);
+        let mut result = self.solve_from(&prog, false);
         self.warm = result.status == IpmStatus::Solved;
         result.iterations += spent;
         result
     }
 
-    /// [`Ipm::solve`] from the cold initial point, or from the current iterates (`warm`).
-    fn solve_from(
-        &mut self,
-        p_diag: &[f64],
-        q: &[f64],
-        rows: &Rows,
-        cones: &Cones,
-        settings: &IpmSettings,
-        warm: bool,
-    ) -> IpmResult {
-        let n = q.len();
+    /// Sizes the workspace for the program and loads its constant parts: the reduced matrix's
+    /// template (`P`, the regularization, `Aₑ`) and the column-major copies of the rows.
+    fn load(&mut self, p_diag: &[f64], rows: &Rows, cones: &Cones) {
+        let n = p_diag.len();
         let me = cones.eq;
         let mc = rows.len() - me;
         self.resize(n, me, mc, cones.socs.len());
         self.p.clear();
         self.p.extend_from_slice(p_diag);
-        // The constant part of the reduced matrix: P, the regularization, Aₑ.
         self.template.iter_mut().for_each(|v| *v = 0.0);
         for j in 0..n {
             self.template[self.diag_pos[j]] = p_diag[j] + STATIC_REG;
@@ -928,10 +937,12 @@ impl Ipm {
         self.all_cols.load(rows, 0);
         self.stacked.resize(me + mc, 0.0);
         self.cone_cols.load(rows, me);
-        let nu = (cones.nonneg + cones.socs.len()) as f64;
-        let norm_b = rows.b.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-        let norm_q = q.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-        let prog = Program {
+    }
+
+    /// [`Ipm::solve`] from the cold initial point, or from the current iterates (`warm`), on a
+    /// program [`Ipm::load`] has loaded.
+    fn solve_from(&mut self, prog: &Program<'_>, warm: bool) -> IpmResult {
+        let Program {
             p_diag,
             q,
             rows,
@@ -939,14 +950,18 @@ impl Ipm {
             settings,
             norm_b,
             norm_q,
-        };
+        } = *prog;
+        let n = q.len();
+        let me = cones.eq;
+        let mc = rows.len() - me;
+        let nu = (cones.nonneg + cones.socs.len()) as f64;
 
         let hot = warm && settings.polish && std::mem::replace(&mut self.active_known, false);
         if hot {
             // The previous solution's active rows first: when they are still the right ones, one
             // polish solves the program.
-            let (pobj, dobj, _) = self.objectives(&prog);
-            if self.polish(&prog, (pobj, dobj), true) {
+            let (pobj, dobj, _) = self.objectives(prog);
+            if self.polish(prog, (pobj, dobj), true) {
                 self.hot_starts += 1;
                 return IpmResult {
                     status: IpmStatus::Solved,
@@ -990,29 +1005,29 @@ impl Ipm {
 
         let mut iter = 0;
         // Whether a polish has been tried before the iterate met the tolerances.
-        let mut polished = false;
+        let mut polish_tried = false;
         loop {
-            let mut m = self.measure(&prog);
+            let mut m = self.measure(prog);
             let (primal_ok, dual_ok) = m.feasible(settings, norm_b, norm_q);
             if primal_ok && dual_ok && m.gap_ok(settings) {
                 if settings.polish {
-                    self.polish(&prog, (m.pobj, m.dobj), false);
+                    self.polish(prog, (m.pobj, m.dobj), false);
                 }
                 return IpmResult {
                     status: IpmStatus::Solved,
                     iterations: iter,
                 };
             }
-            if settings.polish && !polished && m.loosely_solved(settings, norm_b, norm_q) {
-                polished = true;
-                if self.polish(&prog, (m.pobj, m.dobj), false) {
+            if settings.polish && !polish_tried && m.loosely_solved(settings, norm_b, norm_q) {
+                polish_tried = true;
+                if self.polish(prog, (m.pobj, m.dobj), false) {
                     return IpmResult {
                         status: IpmStatus::Solved,
                         iterations: iter,
                     };
                 }
                 // The polish used the residual vectors.
-                m = self.measure(&prog);
+                m = self.measure(prog);
             }
             let (by, sy, res_p, res_d) = (m.by, m.sy, m.res_p, m.res_d);
             // Primal infeasibility: `bᵀy < −ε_abs` and `‖Aᵀy‖₂ < −ε bᵀy` (y is in the dual cone
