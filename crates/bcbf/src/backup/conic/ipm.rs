@@ -23,8 +23,9 @@
 //! Solutions are polished: once the iterate meets the tolerances 1000 times looser (and again at
 //! the tolerances themselves if that failed), the program is solved with the nonnegative rows the
 //! iterate holds active (`y > s`) as equalities and the rest left out, on the same envelope with
-//! the active rows weighted `1/δ` and refinement on the exact system; rows the point violates join
-//! the active set and rows with negative multipliers leave it (at most 6 rounds). The polished point
+//! the active rows weighted `1/δ` and refinement on the exact system; every row the point violates
+//! joins the active set and the row with the most negative multiplier leaves it (at most 10
+//! rounds, each refactoring only from the first row its changes touch). The polished point
 //! is taken only if it passes the same stopping test as an iterate, so it never loosens what
 //! "solved" means; it then holds complementarity exactly. This matters for the MPC's programs,
 //! whose input bounds are active with multipliers near zero: an interior point reaches such a bound
@@ -36,7 +37,14 @@
 //! A warm-started solve first tries the polish from the previous solution's active rows, before
 //! any iteration: the MPC's successive programs mostly keep their active set, so that one polish
 //! (one or two factorizations) solves them, and the interior point runs only when it fails
-//! (paper run: 578 of 595 warm starts end there; whole-run instructions 1.41 → 0.79 G).
+//! (paper run: 594 of 595 warm starts end there; whole-run instructions 1.41 → 0.70 G).
+//!
+//! One leaving row per round, not all of them: the MPC's programs are nearly linear in the inputs
+//! (their quadratic weight is 1e-4), so freeing several bounds at once — typically one input over
+//! consecutive stages, whose effects on the plan are nearly the same — lets the free inputs swing by
+//! 1e1–1e2 and the next rounds cascade; the true change is mostly one or two rows. Measured on the
+//! paper run at `K = 80`: 475 of 595 warm starts solved by the first polish when every such row
+//! left at once, 590 with one per round (BENCHMARKS.md).
 //!
 //! Termination follows Clarabel's criteria (feasibility residuals relative to the data and iterate
 //! sizes, absolute or relative duality gap). Primal infeasibility is reported on a scale-free Farkas
@@ -297,6 +305,13 @@ impl Envelope {
 
     /// Factors in place; pivots of the wrong sign or too small are replaced by `±reg`.
     fn factor(&mut self, reg: f64) -> usize {
+        self.factor_from(0, reg)
+    }
+
+    /// Factors rows `from..` in place, the rows before them holding the factor of a matrix whose
+    /// leading rows are those of this one (a left-looking factorization's row depends only on the
+    /// matrix's row and the factor's earlier rows).
+    fn factor_from(&mut self, from: usize, reg: f64) -> usize {
         let Envelope {
             first,
             start,
@@ -310,7 +325,7 @@ impl Envelope {
         } = self;
         let n = first.len();
         let mut bumped = 0;
-        for i in 0..n {
+        for i in from..n {
             let (fi, ri) = (first[i], start[i]);
             // Rows before i are final (L, unit diagonal implied); row i holds L D until scaled.
             for op in &ops[ops_ptr[i]..ops_ptr[i + 1]] {
@@ -395,6 +410,8 @@ pub struct Ipm {
     /// nonnegative rows; per SOC, those of its clique.
     pair_ptr: Vec<usize>,
     pairs: Vec<usize>,
+    /// The largest of each cone row's (each SOC's) offsets.
+    pair_last: Vec<usize>,
     /// Union of the columns of each SOC's rows.
     clique_ptr: Vec<usize>,
     clique: Vec<usize>,
@@ -404,6 +421,8 @@ pub struct Ipm {
     diag_pos: Vec<usize>,
     eq_pos: Vec<usize>,
     template: Vec<f64>,
+    /// The reduced matrix of the last factorization, before factoring (envelope layout).
+    assembled: Vec<f64>,
     /// Column-major copies of all rows `A` and of the cone rows `G`.
     all_cols: Columns,
     cone_cols: Columns,
@@ -458,6 +477,8 @@ pub struct Ipm {
     /// next warm-started solve.
     active: Vec<bool>,
     active_known: bool,
+    /// The nonnegative rows a polish round moves into or out of the active set.
+    changed: Vec<usize>,
     /// Polishes tried.
     pub polishes: usize,
     /// Polished points taken.
@@ -573,7 +594,10 @@ const POLISH_DELTA: f64 = 1e-8;
 /// Refinement corrections of the polishing solve, at most.
 const POLISH_STEPS: usize = 10;
 /// Active-set corrections of a polish, at most (each one factorization).
-const POLISH_ROUNDS: usize = 6;
+const POLISH_ROUNDS: usize = 10;
+/// The share of the gap tolerance an active row's multiplier may take when the polished point
+/// clips it to zero; a more negative multiplier makes the row leave the active set.
+const POLISH_GAP_SHARE: f64 = 0.1;
 /// A polish is first tried when the iterate meets the tolerances this many times larger.
 const POLISH_LOOSE: f64 = 1e3;
 
@@ -720,6 +744,25 @@ impl Ipm {
                     .min_by_key(|&v| (degree[v], v))
                     .expect("a farthest node");
             }
+            // Oriented so that the first variable's end of the band comes first in the reversed
+            // order: the BFS then starts from the other end. (The polish refactors only from the
+            // first row a change of its active set touches; the MPC's plans change their active
+            // rows mostly away from their last stages, whose variables then come before them.)
+            let begin = bfs(start, &mut placed, &mut level, &mut order);
+            let comp: Vec<usize> = order[begin..].to_vec();
+            for &v in &comp {
+                placed[v] = false;
+            }
+            order.truncate(begin);
+            let far = comp.iter().map(|&v| level[v]).max().unwrap_or(0);
+            if comp.contains(&0) && 2 * level[0] < far {
+                start = comp
+                    .iter()
+                    .copied()
+                    .filter(|&v| level[v] == far)
+                    .min_by_key(|&v| (degree[v], v))
+                    .expect("a farthest node");
+            }
             bfs(start, &mut placed, &mut level, &mut order);
         }
         order.reverse();
@@ -775,6 +818,12 @@ impl Ipm {
             }
             self.pair_ptr.push(self.pairs.len());
         }
+        self.pair_last.clear();
+        self.pair_last.extend(
+            self.pair_ptr
+                .windows(2)
+                .map(|w| self.pairs[w[0]..w[1]].iter().copied().max().unwrap_or(0)),
+        );
         self.diag_pos.clear();
         self.diag_pos.extend((0..nk).map(|v| env.at_orig(v, v)));
         self.eq_pos.clear();
@@ -784,6 +833,7 @@ impl Ipm {
             }
         }
         self.template.resize(total, 0.0);
+        self.assembled.resize(total, 0.0);
         self.all_cols.build(n, rows, 0, rows.len());
         self.cone_cols.build(n, rows, me, rows.len());
         self.structure = Structure {
@@ -831,6 +881,7 @@ impl Ipm {
             v.resize(n + me, 0.0);
         }
         self.active.resize(mc, false);
+        self.changed.reserve(mc);
         self.soc.resize(nsoc, SocScale::default());
         let maxc = (0..nsoc)
             .map(|c| self.clique_ptr[c + 1] - self.clique_ptr[c])
@@ -1217,23 +1268,48 @@ impl Ipm {
         let tol_p = settings.tol_feas * (1.0 + norm_b);
         let tol_d = settings.tol_feas * (1.0 + norm_q);
         let mut settled = false;
-        for _ in 0..POLISH_ROUNDS {
-            if !self.factor_kkt(rows, cones) {
+        self.changed.clear();
+        for round in 0..POLISH_ROUNDS {
+            let factored = if round == 0 {
+                self.factor_kkt(rows, cones)
+            } else {
+                let changed = std::mem::take(&mut self.changed);
+                let ok = self.refactor_rows(rows, cones, &changed);
+                self.changed = changed;
+                self.changed.clear();
+                ok
+            };
+            if !factored {
                 return false;
             }
             self.polish_solve(prog, target);
-            // A row left out that the point violates joins the active rows; an active row with a
-            // negative multiplier leaves them.
+            // Every row left out that the point violates joins the active rows; of the active rows
+            // with a negative multiplier, the most negative leaves them. A multiplier counts as
+            // negative below the dual tolerance, or below what the candidate's gap can absorb when
+            // it is clipped to zero (its row's `b_r y_r`).
             settled = true;
+            let mut leaving: Option<(usize, f64)> = None;
             for r in 0..ml {
-                let slack = rows.b[me + r] - self.gdz[r];
-                if self.w[r] == 0.0 && slack < -tol_p {
-                    self.w[r] = weight;
-                    settled = false;
-                } else if self.w[r] > 0.0 && self.dy[r] < -tol_d {
-                    self.w[r] = 0.0;
-                    settled = false;
+                let b = rows.b[me + r];
+                if self.w[r] == 0.0 {
+                    if b - self.gdz[r] < -tol_p {
+                        self.w[r] = weight;
+                        self.changed.push(r);
+                        settled = false;
+                    }
+                } else {
+                    let y = self.dy[r];
+                    if y < -tol_d.min(POLISH_GAP_SHARE * gap_allowed / (1.0 + b.abs()))
+                        && leaving.is_none_or(|(_, v)| y < v)
+                    {
+                        leaving = Some((r, y));
+                    }
                 }
+            }
+            if let Some((r, _)) = leaving {
+                self.w[r] = 0.0;
+                self.changed.push(r);
+                settled = false;
             }
             if settled {
                 break;
@@ -1394,30 +1470,54 @@ impl Ipm {
 
     /// Assembles `P + GᵀW²G` (+ regularization) and `Aₑ` and factors it.
     fn factor_kkt(&mut self, rows: &Rows, cones: &Cones) -> bool {
+        self.assemble::<false>(rows, cones, 0);
+        self.env.val.copy_from_slice(&self.assembled);
+        self.env.factor(DYNAMIC_REG);
+        self.env.d.iter().all(|d| d.is_finite())
+    }
+
+    /// The reduced matrix for the current scaling, into `assembled`: all of it, or (`PARTIAL`)
+    /// its entries from offset `s0` on.
+    fn assemble<const PARTIAL: bool>(&mut self, rows: &Rows, cones: &Cones, s0: usize) {
         let me = cones.eq;
-        // Local slices: stores into the envelope then need no reload of the other fields.
-        let val = &mut self.env.val[..];
+        // Local slices: stores into the matrix then need no reload of the other fields.
+        let val = &mut self.assembled[..];
         let (pairs, pair_ptr, w) = (&self.pairs[..], &self.pair_ptr[..], &self.w[..]);
-        val.copy_from_slice(&self.template);
+        let keep = |p: usize| !PARTIAL || p >= s0;
+        if PARTIAL {
+            val[s0..].copy_from_slice(&self.template[s0..]);
+        } else {
+            val.copy_from_slice(&self.template);
+        }
         let ml = cones.nonneg;
         for r in 0..ml {
             let w2 = w[r] * w[r];
+            if w2 == 0.0 || (PARTIAL && self.pair_last[r] < s0) {
+                continue;
+            }
             let vals = rows.row(me + r).1;
             let mut pos = pairs[pair_ptr[r]..pair_ptr[r + 1]].iter();
             for (a, &va) in vals.iter().enumerate() {
                 let wa = w2 * va;
                 for (&vb, &p) in vals[..=a].iter().zip(&mut pos) {
-                    val[p] += wa * vb;
+                    if keep(p) {
+                        val[p] += wa * vb;
+                    }
                 }
             }
         }
         let mut r0 = ml;
         let mut e0 = 0;
         for (c, &dim) in cones.socs.iter().enumerate() {
+            let eta2 = self.soc[c].eta * self.soc[c].eta;
+            let e1 = e0 + rows.ptr[me + r0 + dim] - rows.ptr[me + r0];
+            if eta2 == 0.0 || (PARTIAL && self.pair_last[ml + c] < s0) {
+                (r0, e0) = (r0 + dim, e1);
+                continue;
+            }
             // Clique matrix η² (2 uuᵀ − G_cᵀ J G_c), u = G_cᵀ w̄.
             let (c0, c1) = (self.clique_ptr[c], self.clique_ptr[c + 1]);
             let nc = c1 - c0;
-            let eta2 = self.soc[c].eta * self.soc[c].eta;
             let u = &mut self.u[..nc];
             u.iter_mut().for_each(|v| *v = 0.0);
             let dense = &mut self.dense[..nc * nc];
@@ -1438,18 +1538,37 @@ impl Ipm {
                 }
                 e += vals.len();
             }
-            e0 = e;
             let mut pos = pairs[pair_ptr[ml + c]..pair_ptr[ml + c + 1]].iter();
             for a in 0..nc {
                 let (ua, row) = (2.0 * u[a], &dense[a * nc..=a * nc + a]);
                 for ((&ub, &g), &p) in u[..=a].iter().zip(row).zip(&mut pos) {
-                    val[p] += eta2 * (ua * ub + g);
+                    if keep(p) {
+                        val[p] += eta2 * (ua * ub + g);
+                    }
                 }
             }
-            r0 += dim;
+            (r0, e0) = (r0 + dim, e1);
         }
-        self.env.factor(DYNAMIC_REG);
-        self.env.d.iter().all(|d| d.is_finite())
+    }
+
+    /// [`Ipm::factor_kkt`] after the weights of the nonnegative rows `changed` changed, and
+    /// nothing else since the last factorization: only the factor's rows from the first one those
+    /// rows touch are recomputed (the result is the same as a whole factorization's).
+    fn refactor_rows(&mut self, rows: &Rows, cones: &Cones, changed: &[usize]) -> bool {
+        let me = cones.eq;
+        let from = changed
+            .iter()
+            .flat_map(|&r| rows.row(me + r).0)
+            .map(|&j| self.env.iperm[j])
+            .min();
+        let Some(from) = from else {
+            return true;
+        };
+        let s0 = self.env.start[from];
+        self.assemble::<true>(rows, cones, s0);
+        self.env.val[s0..].copy_from_slice(&self.assembled[s0..]);
+        self.env.factor_from(from, DYNAMIC_REG);
+        self.env.d[from..].iter().all(|d| d.is_finite())
     }
 
     /// `out = M x` over the cone rows for `M` one of `W²`, `W⁻¹`, `W⁻²`.
