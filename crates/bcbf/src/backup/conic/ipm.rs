@@ -1375,17 +1375,25 @@ impl Ipm {
             v.iter_mut().for_each(|x| *x = 0.0);
         }
         let mut previous = f64::INFINITY;
-        for _ in 0..=POLISH_STEPS {
+        for step in 0..=POLISH_STEPS {
             let (r1, r2) = self.rhs.split_at_mut(n);
-            for (((r, &q), &p), &dz) in r1.iter_mut().zip(q).zip(p_diag).zip(&self.dz) {
-                *r = -q - p * dz;
-            }
-            self.stacked[..me].copy_from_slice(&self.dye);
-            self.stacked[me..].copy_from_slice(&self.dy);
-            self.all_cols.add_t(&self.stacked, -1.0, r1);
-            rows_times(rows, 0, &self.dz, r2);
-            for (r, &b) in r2.iter_mut().zip(&rows.b) {
-                *r = b - *r;
+            if step == 0 {
+                // The residual of zero: the right-hand side.
+                for (r, &q) in r1.iter_mut().zip(q) {
+                    *r = -q;
+                }
+                r2.copy_from_slice(&rows.b[..me]);
+            } else {
+                for (((r, &q), &p), &dz) in r1.iter_mut().zip(q).zip(p_diag).zip(&self.dz) {
+                    *r = -q - p * dz;
+                }
+                self.stacked[..me].copy_from_slice(&self.dye);
+                self.stacked[me..].copy_from_slice(&self.dy);
+                self.all_cols.add_t(&self.stacked, -1.0, r1);
+                rows_times(rows, 0, &self.dz, r2);
+                for (r, &b) in r2.iter_mut().zip(&rows.b) {
+                    *r = b - *r;
+                }
             }
             let b = &rows.b[me..];
             for (((r, &w), &g), &b) in self.b3.iter_mut().zip(&self.w).zip(&self.gdz).zip(b) {
