@@ -421,8 +421,6 @@ pub struct Ipm {
     diag_pos: Vec<usize>,
     eq_pos: Vec<usize>,
     template: Vec<f64>,
-    /// The reduced matrix of the last factorization, before factoring (envelope layout).
-    assembled: Vec<f64>,
     /// Column-major copies of all rows `A` and of the cone rows `G`.
     all_cols: Columns,
     cone_cols: Columns,
@@ -833,7 +831,6 @@ impl Ipm {
             }
         }
         self.template.resize(total, 0.0);
-        self.assembled.resize(total, 0.0);
         self.all_cols.build(n, rows, 0, rows.len());
         self.cone_cols.build(n, rows, me, rows.len());
         self.structure = Structure {
@@ -1479,17 +1476,17 @@ impl Ipm {
     /// Assembles `P + GᵀW²G` (+ regularization) and `Aₑ` and factors it.
     fn factor_kkt(&mut self, rows: &Rows, cones: &Cones) -> bool {
         self.assemble::<false>(rows, cones, 0);
-        self.env.val.copy_from_slice(&self.assembled);
         self.env.factor(DYNAMIC_REG);
         self.env.d.iter().all(|d| d.is_finite())
     }
 
-    /// The reduced matrix for the current scaling, into `assembled`: all of it, or (`PARTIAL`)
-    /// its entries from offset `s0` on.
+    /// The reduced matrix for the current scaling, into the envelope: all of it, or (`PARTIAL`)
+    /// its entries from offset `s0` on (the envelope's rows are stored one after the other, so
+    /// those are whole rows, and the entries before them are left as they are).
     fn assemble<const PARTIAL: bool>(&mut self, rows: &Rows, cones: &Cones, s0: usize) {
         let me = cones.eq;
         // Local slices: stores into the matrix then need no reload of the other fields.
-        let val = &mut self.assembled[..];
+        let val = &mut self.env.val[..];
         let (pairs, pair_ptr, w) = (&self.pairs[..], &self.pair_ptr[..], &self.w[..]);
         let keep = |p: usize| !PARTIAL || p >= s0;
         if PARTIAL {
@@ -1572,9 +1569,7 @@ impl Ipm {
         let Some(from) = from else {
             return true;
         };
-        let s0 = self.env.start[from];
-        self.assemble::<true>(rows, cones, s0);
-        self.env.val[s0..].copy_from_slice(&self.assembled[s0..]);
+        self.assemble::<true>(rows, cones, self.env.start[from]);
         self.env.factor_from(from, DYNAMIC_REG);
         self.env.d[from..].iter().all(|d| d.is_finite())
     }
