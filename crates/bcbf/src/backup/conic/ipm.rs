@@ -30,19 +30,19 @@
 //! "solved" means; it then holds complementarity exactly. This matters for the MPC's programs,
 //! whose input bounds are active with multipliers near zero: an interior point reaches such a bound
 //! only as its complementarity vanishes, so at the MPC's tolerance of 1e-9 single inputs sat up to
-//! 2e-2 (relative to scale) from the optimum, where polished solutions are within 1e-6 of it on all
-//! but one of the paper run's 599 programs (BENCHMARKS.md). Programs with an active cone are not
+//! 2e-2 (relative to scale) from the optimum, where polished solutions are within 4e-8 of it on
+//! all of the paper run's 599 programs (BENCHMARKS.md). Programs with an active cone are not
 //! polished.
 //!
 //! A warm-started solve first tries the polish from the previous solution's active rows, before
 //! any iteration: the MPC's successive programs mostly keep their active set, so that one polish
 //! (one or two factorizations) solves them, and the interior point runs only when it fails
-//! (paper run: 594 of 595 warm starts end there; whole-run instructions 1.41 → 0.70 G).
+//! (paper run: all 595 warm starts end there; whole-run instructions 1.41 → 0.67 G).
 //!
 //! One leaving row per round, not all of them: the MPC's programs are nearly linear in the inputs
 //! (their quadratic weight is 1e-4), so freeing several bounds at once — typically one input over
 //! consecutive stages, whose effects on the plan are nearly the same — lets the free inputs swing by
-//! 1e1–1e2 and the next rounds cascade; the true change is mostly one or two rows. Measured on the
+//! 1e1–1e2 and the next rounds cascade; the true change is mostly one to three rows. Measured on the
 //! paper run at `K = 80`: 475 of 595 warm starts solved by the first polish when every such row
 //! left at once, 590 with one per round (BENCHMARKS.md).
 //!
