@@ -215,8 +215,9 @@ fn random_programs_agree_with_clarabel() {
 
 /// Warm starts (`ConicProgram::set_warm_start`, as the MPC solves): a warm-started solve reaches
 /// the cold solve's status and objective, and on the scenarios' programs (polished from both
-/// starts) the same solution to 1e-6 on at least 99 % of them, with at least 80 % of the warm
-/// starts solved by the first polish from the previous active rows (measured: printed). Random programs are solved in a chain, each the previous
+/// starts) the same solution to 1e-6 on at least 99 % of them, with at least 95 % of the warm
+/// starts solved by the first polish from the previous active rows (measured: printed; 595 of 595
+/// and 1,410 of 1,419). Random programs are solved in a chain, each the previous
 /// one with its linear cost perturbed (same structure, so every solve after the first is warm),
 /// and the recorded subproblems of two scenarios are solved in their closed-loop order. Measured:
 /// objectives within 1e-9 relative of the cold solves, the same statuses, and at most a few cold
@@ -295,7 +296,7 @@ fn warm_starts_agree_with_cold_starts() {
         assert!(worst <= 1e-7, "{file}: {worst}");
         // Both polished to the optimum: the same solution from either start.
         assert!(far * 100 <= programs.len(), "{file}: {far}");
-        assert!(hot * 10 >= starts * 8, "{file}: {hot} of {starts}");
+        assert!(hot * 100 >= starts * 95, "{file}: {hot} of {starts}");
     }
 }
 
@@ -510,9 +511,8 @@ fn spread(d: &mut [f64]) -> [f64; 3] {
 /// stages' inputs move only the terminal state), which an interior point reaches only as its
 /// complementarity vanishes: unpolished, neither interior-point solution is within 1e-6 of the
 /// optimum on most programs, and Clarabel's is not at any tolerance it reaches. Polished, ours is
-/// within 1e-6 of the optimum on at least 99 % of the programs at the MPC's tolerance 1e-9 (all
-/// but one of the paper's 599) and on every program at 1e-10 and 1e-12, and its objective is
-/// within the tolerance of the optimum's. Unpolished, ours is the closer to the optimum in median,
+/// within 1e-6 of the optimum on every program at the MPC's tolerance 1e-9 and at 1e-10 and 1e-12
+/// (measured at most 1.1e-7), and its objective is within the tolerance of the optimum's. Unpolished, ours is the closer to the optimum in median,
 /// within 1.25× of Clarabel in the 90th percentile. All figures are printed; BENCHMARKS.md quotes
 /// them.
 #[test]
@@ -573,11 +573,10 @@ fn scenario_subproblems_reach_their_exact_optima() {
                 above[1],
                 above[2]
             );
-            if tol >= 1e-9 {
-                assert!(far * 100 <= count, "{file} at {tol:e}: {far} of {count}");
-            } else {
-                assert!(polished[2] <= 1e-6, "{file} at {tol:e}: {polished:?}");
-            }
+            assert!(
+                far == 0 && polished[2] <= 1e-6,
+                "{file} at {tol:e}: {far} of {count}, {polished:?}"
+            );
             assert!(
                 above[0] <= tol && above[1] <= tol,
                 "{file} at {tol:e}: {above:?}"

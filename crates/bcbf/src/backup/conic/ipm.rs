@@ -1984,6 +1984,90 @@ mod tests {
         }
     }
 
+    /// A stage-wise program: `K` stages of an input `u_k` and a state `x_k`, dynamics
+    /// `x_{k+1} − x_k − u_k = 0`, bounds on every input, a coupling row per stage and one SOC over
+    /// three variables in the middle.
+    fn stage_program(k: usize) -> (Vec<f64>, Rows, Cones) {
+        let n = 2 * k;
+        let mut rows = Rows::default();
+        rows.clear();
+        for s in 0..k - 1 {
+            rows.push(
+                &mut [(2 * s + 3, 1.0), (2 * s + 1, -1.0), (2 * s, -1.0)],
+                0.0,
+            );
+        }
+        let mut nonneg = 0;
+        for s in 0..k {
+            rows.push(&mut [(2 * s, 1.0)], 1.0);
+            rows.push(&mut [(2 * s, -1.0)], 1.0);
+            rows.push(&mut [(2 * s, 0.5), (2 * s + 1, -0.25)], 2.0);
+            nonneg += 3;
+        }
+        let m = 2 * (k / 2);
+        rows.push(&mut [(m + 1, -1.0)], 3.0);
+        rows.push(&mut [(m, -1.0)], 0.0);
+        rows.push(&mut [(m + 2, -0.5)], 0.0);
+        let cones = Cones {
+            eq: k - 1,
+            nonneg,
+            socs: vec![3],
+        };
+        let p = (0..n).map(|j| 1e-4 + (j % 3) as f64).collect();
+        (p, rows, cones)
+    }
+
+    /// Refactoring only from the first row a weight change touches gives the factor a whole
+    /// factorization gives, to the bit, wherever the changed rows sit in the ordering, with the
+    /// cone's scaling on (an interior-point matrix) or off (a polish's).
+    #[test]
+    fn partial_refactorization_is_a_whole_one() {
+        let k = 12;
+        let (p, rows, cones) = stage_program(k);
+        let mut ipm = Ipm::default();
+        ipm.analyse(p.len(), &rows, &cones);
+        ipm.load(&p, &rows, &cones);
+        let ml = cones.nonneg;
+        let mut checked = 0;
+        for eta in [0.0, 1.7] {
+            for first in 0..ml {
+                for second in [first, (first * 7 + 3) % ml] {
+                    let base = |r: usize| {
+                        if r % 4 == 1 {
+                            0.0
+                        } else {
+                            1.0 + 0.1 * r as f64
+                        }
+                    };
+                    for r in 0..ml {
+                        ipm.w[r] = base(r);
+                    }
+                    ipm.identity_soc_scaling(&cones);
+                    ipm.soc[0].eta = eta;
+                    assert!(ipm.factor_kkt(&rows, &cones));
+                    let changed = [first, second];
+                    for &r in &changed {
+                        ipm.w[r] = if base(r) == 0.0 { 1e4 } else { 0.0 };
+                    }
+                    assert!(ipm.refactor_rows(&rows, &cones, &changed));
+                    let (val, d) = (ipm.env.val.clone(), ipm.env.d.clone());
+                    assert!(ipm.factor_kkt(&rows, &cones));
+                    assert!(
+                        val.iter()
+                            .zip(&ipm.env.val)
+                            .all(|(a, b)| a.to_bits() == b.to_bits())
+                            && d.iter()
+                                .zip(&ipm.env.d)
+                                .all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "rows {changed:?}, eta {eta}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 4 * ml);
+    }
+
     /// The step to the cone's boundary.
     #[test]
     fn soc_step_reaches_the_boundary() {
