@@ -715,6 +715,26 @@ impl Ipm {
             }
             begin
         };
+        // A BFS that places nothing: the component of `start` and its deepest level (the levels
+        // stay in `level`).
+        let probe =
+            |start: usize, placed: &mut [bool], level: &mut [usize], out: &mut Vec<usize>| {
+                let begin = bfs(start, placed, level, out);
+                let comp: Vec<usize> = out[begin..].to_vec();
+                for &v in &comp {
+                    placed[v] = false;
+                }
+                out.truncate(begin);
+                let far = comp.iter().map(|&v| level[v]).max().unwrap_or(0);
+                (comp, far)
+            };
+        let farthest = |comp: &[usize], level: &[usize], far: usize| {
+            comp.iter()
+                .copied()
+                .filter(|&v| level[v] == far)
+                .min_by_key(|&v| (degree[v], v))
+                .expect("a farthest node")
+        };
         while order.len() < nk {
             let seed = (0..nk)
                 .filter(|&v| !placed[v])
@@ -724,42 +744,20 @@ impl Ipm {
             let mut start = seed;
             let mut depth = 0;
             for _ in 0..4 {
-                let begin = bfs(start, &mut placed, &mut level, &mut order);
-                let comp: Vec<usize> = order[begin..].to_vec();
-                for &v in &comp {
-                    placed[v] = false;
-                }
-                order.truncate(begin);
-                let far = comp.iter().map(|&v| level[v]).max().unwrap_or(0);
+                let (comp, far) = probe(start, &mut placed, &mut level, &mut order);
                 if far <= depth && start != seed {
                     break;
                 }
                 depth = far;
-                start = comp
-                    .iter()
-                    .copied()
-                    .filter(|&v| level[v] == far)
-                    .min_by_key(|&v| (degree[v], v))
-                    .expect("a farthest node");
+                start = farthest(&comp, &level, far);
             }
             // Oriented so that the first variable's end of the band comes first in the reversed
             // order: the BFS then starts from the other end. (The polish refactors only from the
             // first row a change of its active set touches; the MPC's plans change their active
             // rows mostly away from their last stages, whose variables then come before them.)
-            let begin = bfs(start, &mut placed, &mut level, &mut order);
-            let comp: Vec<usize> = order[begin..].to_vec();
-            for &v in &comp {
-                placed[v] = false;
-            }
-            order.truncate(begin);
-            let far = comp.iter().map(|&v| level[v]).max().unwrap_or(0);
+            let (comp, far) = probe(start, &mut placed, &mut level, &mut order);
             if comp.contains(&0) && 2 * level[0] < far {
-                start = comp
-                    .iter()
-                    .copied()
-                    .filter(|&v| level[v] == far)
-                    .min_by_key(|&v| (degree[v], v))
-                    .expect("a farthest node");
+                start = farthest(&comp, &level, far);
             }
             bfs(start, &mut placed, &mut level, &mut order);
         }
