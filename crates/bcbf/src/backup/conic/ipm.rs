@@ -1268,12 +1268,9 @@ impl Ipm {
             let factored = if round == 0 {
                 self.factor_kkt(rows, cones)
             } else {
-                let changed = std::mem::take(&mut self.changed);
-                let ok = self.refactor_rows(rows, cones, &changed);
-                self.changed = changed;
-                self.changed.clear();
-                ok
+                self.refactor_rows(rows, cones)
             };
+            self.changed.clear();
             if !factored {
                 return false;
             }
@@ -1554,13 +1551,12 @@ impl Ipm {
         }
     }
 
-    /// [`Ipm::factor_kkt`] after the weights of the nonnegative rows `changed` changed, and
+    /// [`Ipm::factor_kkt`] after the weights of the nonnegative rows in `changed` changed, and
     /// nothing else since the last factorization: only the factor's rows from the first one those
     /// rows touch are recomputed (the result is the same as a whole factorization's).
-    fn refactor_rows(&mut self, rows: &Rows, cones: &Cones, changed: &[usize]) -> bool {
+    fn refactor_rows(&mut self, rows: &Rows, cones: &Cones) -> bool {
         let me = cones.eq;
-        let from = changed
-            .iter()
+        let from = (self.changed.iter())
             .flat_map(|&r| rows.row(me + r).0)
             .map(|&j| self.env.iperm[j])
             .min();
@@ -2047,7 +2043,9 @@ mod tests {
                     for &r in &changed {
                         ipm.w[r] = if base(r) == 0.0 { 1e4 } else { 0.0 };
                     }
-                    assert!(ipm.refactor_rows(&rows, &cones, &changed));
+                    ipm.changed.clear();
+                    ipm.changed.extend(changed);
+                    assert!(ipm.refactor_rows(&rows, &cones));
                     let (val, d) = (ipm.env.val.clone(), ipm.env.d.clone());
                     assert!(ipm.factor_kkt(&rows, &cones));
                     assert!(
