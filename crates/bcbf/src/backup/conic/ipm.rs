@@ -754,7 +754,7 @@ impl Ipm {
             // Oriented so that the first variable's end of the band comes first in the reversed
             // order: the BFS then starts from the other end. (The polish refactors only from the
             // first row a change of its active set touches; the MPC's plans change their active
-            // rows mostly away from their last stages, whose variables then come before them.)
+            // rows more often in their later stages, whose variables then come last.)
             let (comp, far) = probe(start, &mut placed, &mut level, &mut order);
             if comp.contains(&0) && 2 * level[0] < far {
                 start = farthest(&comp, &level, far);
