@@ -303,14 +303,10 @@ impl Envelope {
         self.ops_ptr.push(self.ops.len());
     }
 
-    /// Factors in place; pivots of the wrong sign or too small are replaced by `±reg`.
-    fn factor(&mut self, reg: f64) -> usize {
-        self.factor_from(0, reg)
-    }
-
-    /// Factors rows `from..` in place, the rows before them holding the factor of a matrix whose
-    /// leading rows are those of this one (a left-looking factorization's row depends only on the
-    /// matrix's row and the factor's earlier rows).
+    /// Factors rows `from..` in place (all of them from 0), the rows before them holding the
+    /// factor of a matrix whose leading rows are those of this one (a left-looking factorization's
+    /// row depends only on the matrix's row and the factor's earlier rows); pivots of the wrong
+    /// sign or too small are replaced by `±reg`.
     fn factor_from(&mut self, from: usize, reg: f64) -> usize {
         let Envelope {
             first,
@@ -1262,7 +1258,6 @@ impl Ipm {
         }
         let tol_p = settings.tol_feas * (1.0 + norm_b);
         let tol_d = settings.tol_feas * (1.0 + norm_q);
-        let mut settled = false;
         self.changed.clear();
         for round in 0..POLISH_ROUNDS {
             let factored = if round == 0 {
@@ -1278,8 +1273,7 @@ impl Ipm {
             // Every row left out that the point violates joins the active rows; of the active rows
             // with a negative multiplier, the most negative leaves them. A multiplier counts as
             // negative below the dual tolerance, or below what the candidate's gap can absorb when
-            // it is clipped to zero (its row's `b_r y_r`).
-            settled = true;
+            // it is clipped to zero (its row's `b_r y_r`). The rounds end when no row changes.
             let mut leaving: Option<(usize, f64)> = None;
             for r in 0..ml {
                 let b = rows.b[me + r];
@@ -1287,7 +1281,6 @@ impl Ipm {
                     if b - self.gdz[r] < -tol_p {
                         self.w[r] = weight;
                         self.changed.push(r);
-                        settled = false;
                     }
                 } else {
                     let y = self.dy[r];
@@ -1301,13 +1294,12 @@ impl Ipm {
             if let Some((r, _)) = leaving {
                 self.w[r] = 0.0;
                 self.changed.push(r);
-                settled = false;
             }
-            if settled {
+            if self.changed.is_empty() {
                 break;
             }
         }
-        if !settled {
+        if !self.changed.is_empty() {
             return false;
         }
         // The candidate: slacks h − G z, projected on the cones, and the multipliers on the
@@ -1471,7 +1463,7 @@ impl Ipm {
     /// Assembles `P + GᵀW²G` (+ regularization) and `Aₑ` and factors it.
     fn factor_kkt(&mut self, rows: &Rows, cones: &Cones) -> bool {
         self.assemble::<false>(rows, cones, 0);
-        self.env.factor(DYNAMIC_REG);
+        self.env.factor_from(0, DYNAMIC_REG);
         self.env.d.iter().all(|d| d.is_finite())
     }
 
