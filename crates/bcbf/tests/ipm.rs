@@ -215,9 +215,9 @@ fn random_programs_agree_with_clarabel() {
 
 /// Warm starts (`ConicProgram::set_warm_start`, as the MPC solves): a warm-started solve reaches
 /// the cold solve's status and objective, and on the scenarios' programs (polished from both
-/// starts) the same solution to 1e-6 on at least 99 % of them, with at least 95 % of the warm
-/// starts solved by the first polish from the previous active rows (measured: printed; 595 of 595
-/// and 1,410 of 1,419). Random programs are solved in a chain, each the previous
+/// starts) the same solution to 1e-6 on at least 99 % of them (measured: all), with at least 95 %
+/// of the warm starts solved by the first polish from the previous active rows (measured: printed;
+/// 595 of 595 and 1,406 of 1,419). Random programs are solved in a chain, each the previous
 /// one with its linear cost perturbed (same structure, so every solve after the first is warm),
 /// and the recorded subproblems of two scenarios are solved in their closed-loop order. Measured:
 /// objectives within 1e-9 relative of the cold solves, the same statuses, and at most a few cold

@@ -1269,31 +1269,47 @@ impl Ipm {
             if !factored {
                 return false;
             }
-            self.polish_solve(prog, target);
-            // Every row left out that the point violates joins the active rows; of the active rows
-            // with a negative multiplier, the most negative leaves them. A multiplier counts as
-            // negative below the dual tolerance, or below what the candidate's gap can absorb when
-            // it is clipped to zero (its row's `b_r y_r`). The rounds end when no row changes.
-            let mut leaving: Option<(usize, f64)> = None;
-            for r in 0..ml {
-                let b = rows.b[me + r];
-                if self.w[r] == 0.0 {
-                    if b - self.gdz[r] < -tol_p {
-                        self.w[r] = weight;
-                        self.changed.push(r);
-                    }
-                } else {
-                    let y = self.dy[r];
-                    if y < -tol_d.min(POLISH_GAP_SHARE * gap_allowed / (1.0 + b.abs()))
-                        && leaving.is_none_or(|(_, v)| y < v)
-                    {
-                        leaving = Some((r, y));
+            // A hot start's rows to change are read off the first solve, accurate to the weighting
+            // (`δ` relative): a round that changes rows needs no more, and only a point that
+            // changes none is refined and read again. After the interior point, whose guess holds
+            // more rows and dependent ones, the rows are read off the refined point only.
+            let zero = self.polish_start(prog, target);
+            let mut refined = !hot;
+            if refined {
+                self.polish_refine(prog, target, zero);
+            }
+            loop {
+                // Every row left out that the point violates joins the active rows; of the active
+                // rows with a negative multiplier, the most negative leaves them. A multiplier
+                // counts as negative below the dual tolerance, or below what the candidate's gap
+                // can absorb when it is clipped to zero (its row's `b_r y_r`). The rounds end when
+                // no row changes.
+                let mut leaving: Option<(usize, f64)> = None;
+                for r in 0..ml {
+                    let b = rows.b[me + r];
+                    if self.w[r] == 0.0 {
+                        if b - self.gdz[r] < -tol_p {
+                            self.w[r] = weight;
+                            self.changed.push(r);
+                        }
+                    } else {
+                        let y = self.dy[r];
+                        if y < -tol_d.min(POLISH_GAP_SHARE * gap_allowed / (1.0 + b.abs()))
+                            && leaving.is_none_or(|(_, v)| y < v)
+                        {
+                            leaving = Some((r, y));
+                        }
                     }
                 }
-            }
-            if let Some((r, _)) = leaving {
-                self.w[r] = 0.0;
-                self.changed.push(r);
+                if let Some((r, _)) = leaving {
+                    self.w[r] = 0.0;
+                    self.changed.push(r);
+                }
+                if !self.changed.is_empty() || refined {
+                    break;
+                }
+                self.polish_refine(prog, target, zero);
+                refined = true;
             }
             if self.changed.is_empty() {
                 break;
@@ -1347,37 +1363,56 @@ impl Ipm {
         accepted
     }
 
-    /// The polishing system's solution for the current weights (`w`, factored), by refinement from
-    /// zero on the exact system until its residual is below `target` or a correction gains less
-    /// than 5×: into `dz`, `dyₑ`, `dy` and `gdz = G dz`.
-    fn polish_solve(&mut self, prog: &Program<'_>, target: f64) {
-        let (p_diag, q, rows, cones) = (prog.p_diag, prog.q, prog.rows, prog.cones);
+    /// The polishing system's solution for the current weights (`w`, factored), by one solve of
+    /// the regularized system (none when zero meets `target`): into `dz`, `dyₑ`, `dy` and
+    /// `gdz = G dz`. Returns the residual of zero, for [`Ipm::polish_refine`].
+    fn polish_start(&mut self, prog: &Program<'_>, target: f64) -> f64 {
+        let (q, rows, cones) = (prog.q, prog.rows, prog.cones);
         let me = cones.eq;
         let n = q.len();
-        // The first correction is the solve of the regularized system.
         for v in [&mut self.dz, &mut self.dye, &mut self.dy, &mut self.gdz] {
             v.iter_mut().for_each(|x| *x = 0.0);
         }
-        let mut previous = f64::INFINITY;
-        for step in 0..=POLISH_STEPS {
+        // The residual of zero: the right-hand side.
+        let (r1, r2) = self.rhs.split_at_mut(n);
+        for (r, &q) in r1.iter_mut().zip(q) {
+            *r = -q;
+        }
+        r2.copy_from_slice(&rows.b[..me]);
+        for ((r, &w), &b) in self.b3.iter_mut().zip(&self.w).zip(&rows.b[me..]) {
+            *r = if w > 0.0 { b } else { 0.0 };
+        }
+        let err = self
+            .rhs
+            .iter()
+            .chain(&self.b3)
+            .fold(0.0_f64, |a, v| a.max(v.abs()));
+        if err <= target {
+            return err;
+        }
+        self.solve_full_once(rows, cones);
+        self.add_correction(1.0);
+        err
+    }
+
+    /// Refines the polishing system's solution on the exact system until its residual is below
+    /// `target` or a correction gains less than 5× (`previous`: the residual before the last
+    /// correction); at most [`POLISH_STEPS`] corrections.
+    fn polish_refine(&mut self, prog: &Program<'_>, target: f64, mut previous: f64) {
+        let (p_diag, q, rows, cones) = (prog.p_diag, prog.q, prog.rows, prog.cones);
+        let me = cones.eq;
+        let n = q.len();
+        for _ in 0..POLISH_STEPS {
             let (r1, r2) = self.rhs.split_at_mut(n);
-            if step == 0 {
-                // The residual of zero: the right-hand side.
-                for (r, &q) in r1.iter_mut().zip(q) {
-                    *r = -q;
-                }
-                r2.copy_from_slice(&rows.b[..me]);
-            } else {
-                for (((r, &q), &p), &dz) in r1.iter_mut().zip(q).zip(p_diag).zip(&self.dz) {
-                    *r = -q - p * dz;
-                }
-                self.stacked[..me].copy_from_slice(&self.dye);
-                self.stacked[me..].copy_from_slice(&self.dy);
-                self.all_cols.add_t(&self.stacked, -1.0, r1);
-                rows_times(rows, 0, &self.dz, r2);
-                for (r, &b) in r2.iter_mut().zip(&rows.b) {
-                    *r = b - *r;
-                }
+            for (((r, &q), &p), &dz) in r1.iter_mut().zip(q).zip(p_diag).zip(&self.dz) {
+                *r = -q - p * dz;
+            }
+            self.stacked[..me].copy_from_slice(&self.dye);
+            self.stacked[me..].copy_from_slice(&self.dy);
+            self.all_cols.add_t(&self.stacked, -1.0, r1);
+            rows_times(rows, 0, &self.dz, r2);
+            for (r, &b) in r2.iter_mut().zip(&rows.b) {
+                *r = b - *r;
             }
             let b = &rows.b[me..];
             for (((r, &w), &g), &b) in self.b3.iter_mut().zip(&self.w).zip(&self.gdz).zip(b) {
