@@ -43,6 +43,8 @@ pub fn rollout_open_loop<P: Plant + ?Sized>(
     work: &mut RolloutWork,
 ) {
     let (n, m) = (plant.state_dim(), plant.input_dim());
+    // A linear plant's step Jacobians depend on the stage length only: one evaluation serves all.
+    let linear = plant.is_linear();
     let stages = inputs.len() / m;
     debug_assert_eq!(states.len(), (stages + 1) * n);
     debug_assert_eq!(sens.len(), stages + 1);
@@ -53,7 +55,9 @@ pub fn rollout_open_loop<P: Plant + ?Sized>(
         let xk = &done[k * n..];
         let uk = &inputs[k * m..(k + 1) * m];
         plant.step(xk, uk, dt, &mut next[..n]);
-        plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        if k == 0 || !linear {
+            plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        }
         let (prev, rest) = sens.split_at_mut(k + 1);
         work.a.mul_to(&prev[k], &mut rest[0]);
     }
@@ -73,12 +77,15 @@ pub fn stage_length_sensitivity<P: Plant + ?Sized>(
     work: &mut RolloutWork,
 ) {
     let (n, m) = (plant.state_dim(), plant.input_dim());
+    let linear = plant.is_linear();
     let stages = inputs.len() / m;
     debug_assert_eq!(out.len(), (stages + 1) * n);
     out[..n].iter_mut().for_each(|d| *d = 0.0);
     for k in 0..stages {
         let (xk, uk) = (&states[k * n..(k + 1) * n], &inputs[k * m..(k + 1) * m]);
-        plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        if k == 0 || !linear {
+            plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        }
         let (done, next) = out.split_at_mut((k + 1) * n);
         let (dk, dnext) = (&done[k * n..], &mut next[..n]);
         plant.vector_field(&states[(k + 1) * n..(k + 2) * n], uk, dnext);
@@ -106,6 +113,7 @@ pub fn rollout_closed_loop<P, F>(
     F: FnMut(&[f64], &mut [f64], &mut DMatrix<f64>),
 {
     let (n, m) = (plant.state_dim(), plant.input_dim());
+    let linear = plant.is_linear();
     states[..n].copy_from_slice(x0);
     sens[0].fill_with_identity();
     for k in 0..stages {
@@ -114,7 +122,9 @@ pub fn rollout_closed_loop<P, F>(
         let uk = &mut inputs[k * m..(k + 1) * m];
         policy(xk, uk, &mut work.k);
         plant.step(xk, uk, dt, &mut next[..n]);
-        plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        if k == 0 || !linear {
+            plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        }
         work.closed.copy_from(&work.a);
         work.closed.gemm(1.0, &work.b, &work.k, 1.0);
         let (prev, rest) = sens.split_at_mut(k + 1);
@@ -144,6 +154,7 @@ pub fn rollout_closed_loop_stage_length<P, F>(
     F: FnMut(&[f64], &mut [f64], &mut DMatrix<f64>),
 {
     let (n, m) = (plant.state_dim(), plant.input_dim());
+    let linear = plant.is_linear();
     debug_assert_eq!(states.len(), (stages + 1) * n);
     debug_assert_eq!(stage_sens.len(), (stages + 1) * n);
     states[..n].copy_from_slice(x0);
@@ -155,7 +166,9 @@ pub fn rollout_closed_loop_stage_length<P, F>(
         let uk = &mut inputs[k * m..(k + 1) * m];
         policy(xk, uk, &mut work.k);
         plant.step(xk, uk, dt, &mut next[..n]);
-        plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        if k == 0 || !linear {
+            plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
+        }
         plant.step_length_derivative(xk, uk, dt, &mut work.step_dt);
         work.closed.copy_from(&work.a);
         work.closed.gemm(1.0, &work.b, &work.k, 1.0);
