@@ -296,8 +296,11 @@ impl Envelope {
             for j in fi..i {
                 let (fj, rj) = (self.first[j], self.start[j]);
                 let k0 = fi.max(fj);
-                let op = [ri + k0 - fi, rj + k0 - fj, j - k0, ri + j - fi];
-                self.ops.push(op.map(|v| v as u32));
+                // Rows whose envelopes do not overlap before column j update nothing.
+                if k0 < j {
+                    let op = [ri + k0 - fi, rj + k0 - fj, j - k0, ri + j - fi];
+                    self.ops.push(op.map(|v| v as u32));
+                }
             }
         }
         self.ops_ptr.push(self.ops.len());
