@@ -3,7 +3,9 @@
 //! equalities, inequalities and a second-order cone, the two agree within 1e-6 at tight
 //! tolerances (measured worst 4.1e-9), with the same status. At the MPC's default tolerances they differ by Clarabel's
 //! accuracy (measured worst 1.9e-5; asserted below 1e-4), the equilibration being that of the
-//! first set-up.
+//! first set-up. The structured solver's conversion of the rows to its row form, reused while the
+//! rows list the same columns in the same order, gives bit for bit the solutions of a fresh
+//! program's, and a program whose rows list other columns is converted anew.
 
 use bcbf::backup::conic::{quiet_settings, Affine, ConicProgram, ConicSolver};
 use clarabel::solver::DefaultSettings;
@@ -115,4 +117,47 @@ fn compare(settings: DefaultSettings<f64>, tolerance: f64) {
     println!("worst difference {worst:e}; {built} set-ups, {reused_count} reuses");
     assert_eq!(built, 1, "the structure never changes, so one set-up");
     assert_eq!(reused_count, 399);
+}
+
+/// The structured solver on one `ConicProgram` solving programs in turn (each converted to row form
+/// by scattering into the previous layout, or anew when the layout changed) against a fresh
+/// program per solve: the same status and the same solution bit for bit. Every third program
+/// moves a term of its last row to another column, and every fifth adds a term on a column the
+/// row already has (terms on one column add up).
+#[test]
+fn reused_row_form_matches_a_fresh_conversion() {
+    let mut rng = Rng(77);
+    let mut reused = ConicProgram::default();
+    reused.set_solver(ConicSolver::Ipm);
+    let settings = quiet_settings();
+    let mut solved = 0;
+    for case in 0..120 {
+        let seed = rng.0;
+        let build = |prog: &mut ConicProgram| {
+            program(prog, &mut Rng(seed));
+            let mut last = prog.inequalities().last().cloned().expect("rows");
+            if case % 3 == 0 {
+                last.terms[1].0 = 5;
+            }
+            if case % 5 == 0 {
+                last.terms.push((0, 0.25));
+            }
+            last.constant += 0.5;
+            prog.non_negative(last);
+        };
+        rng.uniform(0.0, 1.0);
+        build(&mut reused);
+        let mut fresh = ConicProgram::default();
+        fresh.set_solver(ConicSolver::Ipm);
+        build(&mut fresh);
+        let (a, b) = (reused.solve_ipm(&settings), fresh.solve_ipm(&settings));
+        assert_eq!(a.is_some(), b.is_some(), "case {case}: decided by one only");
+        let (Some(a), Some(b)) = (a, b) else {
+            continue;
+        };
+        assert_eq!(a.status, b.status, "case {case}");
+        assert_eq!(a.z, b.z, "case {case}");
+        solved += usize::from(a.is_solved());
+    }
+    assert!(solved >= 60, "{solved} solved");
 }

@@ -60,6 +60,15 @@ impl Affine {
         self.constant += c * e.constant;
     }
 
+    /// Adds `c` times component `i` of `node` (a number at a fixed node): the same as adding
+    /// `c · node.component(i)`, without building it.
+    pub fn add_component(&mut self, node: NodeState<'_>, i: usize, c: f64) {
+        match node {
+            NodeState::Fixed(x) => self.constant += c * x[i],
+            NodeState::Variables(off) => self.terms.push((off + i, c)),
+        }
+    }
+
     /// `c · e`.
     pub fn scaled(e: &Affine, c: f64) -> Self {
         let mut out = Affine::default();
@@ -134,22 +143,23 @@ impl PredicateTerm<'_> {
         }
     }
 
-    /// `coef · h_μ` exactly if it is affine or the node is fixed, else its linearization at `x̄`.
-    fn affine_model(&self, grad: &mut [f64]) -> Affine {
-        let mut out = Affine::default();
-        match self.node {
-            NodeState::Fixed(x) => out.constant = self.coef * self.predicate.value(x),
+    /// Adds `coef · h_μ` to `out`: exactly if it is affine or the node is fixed, else its
+    /// linearization at `x̄`.
+    fn add_affine_model(&self, grad: &mut [f64], out: &mut Affine) {
+        let constant = match self.node {
+            NodeState::Fixed(x) => self.coef * self.predicate.value(x),
             NodeState::Variables(_) => {
                 let xb = self.linearize_at;
                 let h = self.predicate.value_grad(xb, grad);
-                out.constant = self.coef * h;
+                let mut constant = self.coef * h;
                 for &i in self.predicate.indices() {
-                    out.add_scaled(&self.node.component(i), self.coef * grad[i]);
-                    out.constant -= self.coef * grad[i] * xb[i];
+                    out.add_component(self.node, i, self.coef * grad[i]);
+                    constant -= self.coef * grad[i] * xb[i];
                 }
+                constant
             }
-        }
-        out
+        };
+        out.constant += constant;
     }
 }
 
@@ -160,7 +170,7 @@ pub fn linear_model(value: f64, grad: &[f64], node: NodeState<'_>, xbar: &[f64])
     if let NodeState::Variables(_) = node {
         for (i, &g) in grad.iter().enumerate() {
             if g != 0.0 {
-                out.add_scaled(&node.component(i), g);
+                out.add_component(node, i, g);
                 out.constant -= g * xbar[i];
             }
         }
@@ -251,9 +261,96 @@ struct IpmWork {
     rows: Rows,
     cones: Cones,
     terms: Vec<(usize, f64)>,
+    /// The columns of every row's terms as the last converted program listed them (row `r`'s at
+    /// `raw_ptr[r]..raw_ptr[r + 1]`), and each term's place in `rows.vals`: a program whose rows
+    /// list the same columns in the same order (the MPC's, step after step) is converted by
+    /// scattering its values into the same row form, without sorting its terms again.
+    raw_ptr: Vec<usize>,
+    raw_cols: Vec<usize>,
+    place: Vec<usize>,
     /// Solves finished by the structured solver, and those handed to Clarabel.
     finished: usize,
     handed_over: usize,
+}
+
+impl IpmWork {
+    /// Whether the rows of `parts` (in order) list the columns of the last converted program's
+    /// rows, with the same cones.
+    fn same_layout(
+        &self,
+        parts: [&[Affine]; 3],
+        (eq, nonneg, mut socs): (usize, usize, impl Iterator<Item = usize>),
+    ) -> bool {
+        if self.cones.eq != eq
+            || self.cones.nonneg != nonneg
+            || !self.cones.socs.iter().all(|&d| socs.next() == Some(d))
+            || socs.next().is_some()
+            || self.raw_ptr.len() != parts.iter().map(|p| p.len()).sum::<usize>() + 1
+        {
+            return false;
+        }
+        let mut r = 0;
+        for part in parts {
+            for e in part {
+                let raw = &self.raw_cols[self.raw_ptr[r]..self.raw_ptr[r + 1]];
+                r += 1;
+                if raw.len() != e.terms.len() || raw.iter().zip(&e.terms).any(|(&j, t)| j != t.0) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Converts the rows of `parts` (in order; `cones`: the zero-cone and nonnegative rows'
+    /// numbers and the second-order cones' dimensions) to row form: by scattering into the last
+    /// layout when [`IpmWork::same_layout`], else anew, recording the layout.
+    fn convert<S: Iterator<Item = usize> + Clone>(
+        &mut self,
+        parts: [&[Affine]; 3],
+        cones: (usize, usize, S),
+    ) {
+        if self.same_layout(parts, cones.clone()) {
+            self.rows.vals.iter_mut().for_each(|v| *v = 0.0);
+            let (mut r, mut t) = (0, 0);
+            for part in parts {
+                for e in part {
+                    // s = b − A z = constant + terms · z.
+                    for &(_, v) in &e.terms {
+                        self.rows.vals[self.place[t]] -= v;
+                        t += 1;
+                    }
+                    self.rows.b[r] = e.constant;
+                    r += 1;
+                }
+            }
+            return;
+        }
+        self.rows.clear();
+        self.raw_ptr.clear();
+        self.raw_ptr.push(0);
+        self.raw_cols.clear();
+        self.place.clear();
+        for e in parts.into_iter().flatten() {
+            self.terms.clear();
+            self.terms.extend(e.terms.iter().map(|&(j, v)| (j, -v)));
+            let start = self.rows.cols.len();
+            self.rows.push(&mut self.terms, e.constant);
+            let cols = &self.rows.cols[start..];
+            for &(j, _) in &e.terms {
+                self.raw_cols.push(j);
+                let at = cols
+                    .binary_search(&j)
+                    .expect("a term's column is in its row");
+                self.place.push(start + at);
+            }
+            self.raw_ptr.push(self.raw_cols.len());
+        }
+        self.cones.eq = cones.0;
+        self.cones.nonneg = cones.1;
+        self.cones.socs.clear();
+        self.cones.socs.extend(cones.2);
+    }
 }
 
 /// The Clarabel solver of the last solve and the structure it was built for: a program with the
@@ -459,8 +556,7 @@ impl ConicProgram {
         let mut other = rest;
         for (k, t) in terms.iter().enumerate() {
             if Some(k) != exact {
-                let model = t.affine_model(&mut self.grad);
-                other.add_scaled(&model, 1.0);
+                t.add_affine_model(&mut self.grad, &mut other);
             }
         }
         match exact {
@@ -483,7 +579,8 @@ impl ConicProgram {
                 top.constant += 1.0;
                 self.socs.push_row(top);
                 for (k, &i) in idx.iter().enumerate() {
-                    let mut d = Affine::scaled(&term.node.component(i), 2.0);
+                    let mut d = Affine::default();
+                    d.add_component(term.node, i, 2.0);
                     d.constant -= 2.0 * center[k];
                     self.socs.push_row(d);
                 }
@@ -495,13 +592,12 @@ impl ConicProgram {
             Shape::Box { lower, upper } => {
                 // σ minₚ pieceₚ + other ≥ 0  ⇔  σ pieceₚ + other ≥ 0 for every piece.
                 for (k, &i) in idx.iter().enumerate() {
-                    let q = term.node.component(i);
                     let mut lo = other.clone();
-                    lo.add_scaled(&q, sigma);
+                    lo.add_component(term.node, i, sigma);
                     lo.constant -= sigma * lower[k];
                     self.non_negative(lo);
                     let mut hi = other.clone();
-                    hi.add_scaled(&q, -sigma);
+                    hi.add_component(term.node, i, -sigma);
                     hi.constant += sigma * upper[k];
                     self.non_negative(hi);
                 }
@@ -739,22 +835,12 @@ impl ConicProgram {
         z: &mut Vec<f64>,
     ) -> Option<(SolverStatus, u32)> {
         let w = &mut self.ipm;
-        w.rows.clear();
-        let mut push = |e: &Affine, rows: &mut Rows| {
-            w.terms.clear();
-            // s = b − A z = constant + terms · z.
-            w.terms.extend(e.terms.iter().map(|&(j, v)| (j, -v)));
-            rows.push(&mut w.terms, e.constant);
-        };
-        self.eq.iter().for_each(|e| push(e, &mut w.rows));
-        self.ineq.iter().for_each(|e| push(e, &mut w.rows));
-        w.cones.socs.clear();
-        for cone in self.socs.iter() {
-            cone.iter().for_each(|e| push(e, &mut w.rows));
-            w.cones.socs.push(cone.len());
-        }
-        w.cones.eq = self.eq.len();
-        w.cones.nonneg = self.ineq.len();
+        let ends = &self.socs.ends;
+        let socs = (0..ends.len()).map(|c| ends[c] - if c == 0 { 0 } else { ends[c - 1] });
+        w.convert(
+            [&self.eq, &self.ineq, &self.socs.rows],
+            (self.eq.len(), self.ineq.len(), socs),
+        );
         let result = w
             .solver
             .solve(&self.p_diag, &self.q, &w.rows, &w.cones, settings);

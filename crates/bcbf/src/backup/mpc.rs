@@ -724,7 +724,7 @@ impl MpcBackup {
                 let mut c = self.next[i];
                 for (j, xbj) in xb.iter().enumerate() {
                     c -= self.a[(i, j)] * xbj;
-                    e.add_scaled(&node(k).component(j), -self.a[(i, j)]);
+                    e.add_component(node(k), j, -self.a[(i, j)]);
                 }
                 for (j, ubj) in ub.iter().enumerate() {
                     c -= self.b[(i, j)] * ubj;
