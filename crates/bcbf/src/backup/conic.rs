@@ -190,8 +190,8 @@ pub struct ConeMark {
 #[derive(Debug, Default)]
 pub struct ConicProgram {
     n: usize,
-    eq: Vec<Affine>,
-    ineq: Vec<Affine>,
+    eq: RowPool,
+    ineq: RowPool,
     socs: SocRows,
     q: Vec<f64>,
     p_diag: Vec<f64>,
@@ -204,11 +204,72 @@ pub struct ConicProgram {
     ipm: IpmWork,
 }
 
+/// Rows kept for reuse: clearing keeps every row's storage, and rows are filled in place or copied
+/// term by term into kept slots (an [`Affine`] holds its terms inline, so moving one copies its
+/// whole inline array).
+#[derive(Debug, Default)]
+struct RowPool {
+    rows: Vec<Affine>,
+    len: usize,
+}
+
+impl RowPool {
+    fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// A new row, empty.
+    fn next(&mut self) -> &mut Affine {
+        if self.len == self.rows.len() {
+            self.rows.push(Affine::default());
+        }
+        let e = &mut self.rows[self.len];
+        self.len += 1;
+        e.terms.clear();
+        e.constant = 0.0;
+        e
+    }
+
+    /// A new row, a copy of `e`.
+    fn push(&mut self, e: &Affine) -> &mut Affine {
+        let row = self.next();
+        for &t in &e.terms {
+            row.terms.push(t);
+        }
+        row.constant = e.constant;
+        row
+    }
+}
+
+impl std::ops::Deref for RowPool {
+    type Target = [Affine];
+
+    fn deref(&self) -> &[Affine] {
+        &self.rows[..self.len]
+    }
+}
+
+impl Clone for RowPool {
+    fn clone(&self) -> Self {
+        RowPool {
+            rows: self.to_vec(),
+            len: self.len,
+        }
+    }
+
+    fn clone_from(&mut self, other: &Self) {
+        self.clear();
+        for e in other.iter() {
+            self.push(e);
+        }
+    }
+}
+
 /// The rows of the second-order cones, stored flat (cone `c` holds rows `ends[c−1]..ends[c]`), so
 /// that a program rebuilt with the same shape reuses its storage.
 #[derive(Debug, Clone, Default)]
 struct SocRows {
-    rows: Vec<Affine>,
+    rows: RowPool,
     ends: Vec<usize>,
 }
 
@@ -223,8 +284,13 @@ impl SocRows {
     }
 
     /// Appends a row to the cone being built.
-    fn push_row(&mut self, e: Affine) {
-        self.rows.push(e);
+    fn push_row(&mut self, e: &Affine) -> &mut Affine {
+        self.rows.push(e)
+    }
+
+    /// Appends an empty row to the cone being built, to be filled in place.
+    fn new_row(&mut self) -> &mut Affine {
+        self.rows.next()
     }
 
     /// Closes the cone being built.
@@ -477,12 +543,24 @@ impl ConicProgram {
 
     /// `e = 0`.
     pub fn equal_zero(&mut self, e: Affine) {
-        self.eq.push(e);
+        self.eq.push(&e);
+    }
+
+    /// A new row `e = 0`, empty, to be filled in place (the same as [`ConicProgram::equal_zero`]
+    /// of the filled row, without building it first).
+    pub fn new_equal_zero(&mut self) -> &mut Affine {
+        self.eq.next()
     }
 
     /// `e ≥ 0`.
     pub fn non_negative(&mut self, e: Affine) {
-        self.ineq.push(e);
+        self.ineq.push(&e);
+    }
+
+    /// A new row `e ≥ 0`, empty, to be filled in place (the same as
+    /// [`ConicProgram::non_negative`] of the filled row, without building it first).
+    pub fn new_non_negative(&mut self) -> &mut Affine {
+        self.ineq.next()
     }
 
     /// Adds a variable with linear cost `c` and returns its index.
@@ -575,18 +653,13 @@ impl ConicProgram {
                 // the rotated cone (w + 1, 2(q − c), w − 1) ∈ SOC.
                 let mut w = Affine::scaled(&other, 1.0 / sigma);
                 w.constant += radius * radius;
-                let mut top = w.clone();
-                top.constant += 1.0;
-                self.socs.push_row(top);
+                self.socs.push_row(&w).constant += 1.0;
                 for (k, &i) in idx.iter().enumerate() {
-                    let mut d = Affine::default();
+                    let d = self.socs.new_row();
                     d.add_component(term.node, i, 2.0);
                     d.constant -= 2.0 * center[k];
-                    self.socs.push_row(d);
                 }
-                let mut bottom = w;
-                bottom.constant -= 1.0;
-                self.socs.push_row(bottom);
+                self.socs.push_row(&w).constant -= 1.0;
                 self.socs.close();
             }
             Shape::Box { lower, upper } => {
@@ -674,7 +747,9 @@ impl ConicProgram {
 
     /// A second-order cone `(e₀, e₁, …) ∈ SOC`, `e₀ ≥ ‖(e₁, …)‖`.
     pub fn second_order_cone(&mut self, rows: Vec<Affine>) {
-        rows.into_iter().for_each(|e| self.socs.push_row(e));
+        for e in &rows {
+            self.socs.push_row(e);
+        }
         self.socs.close();
     }
 

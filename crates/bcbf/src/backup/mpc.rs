@@ -720,7 +720,8 @@ impl MpcBackup {
                 plant.step_jacobians(xb, ub, dt, &mut self.a, &mut self.b);
             }
             for i in 0..n {
-                let mut e = node(k + 1).component(i);
+                let e = prog.new_equal_zero();
+                e.add_component(node(k + 1), i, 1.0);
                 let mut c = self.next[i];
                 for (j, xbj) in xb.iter().enumerate() {
                     c -= self.a[(i, j)] * xbj;
@@ -731,29 +732,29 @@ impl MpcBackup {
                     e.terms.push((k * m + j, -self.b[(i, j)]));
                 }
                 e.constant -= c;
-                prog.equal_zero(e);
             }
         }
         // Input bounds (17c).
         for k in 0..k_stages {
             for j in 0..m {
-                let u = Affine::term(k * m + j, 1.0);
-                let mut lo = u.clone();
+                // u − lower ≥ 0 and upper − u ≥ 0.
+                let u = k * m + j;
+                let lo = prog.new_non_negative();
+                lo.terms.push((u, 1.0));
                 lo.constant -= bounds.lower[j];
-                prog.non_negative(lo);
-                let mut hi = Affine::scaled(&u, -1.0);
+                let hi = prog.new_non_negative();
+                hi.terms.push((u, -1.0));
                 hi.constant += bounds.upper[j];
-                prog.non_negative(hi);
                 if self.trust.is_finite() {
                     // Trust region |π_kj − π̄_kj| ≤ trust · (upper − lower).
                     let radius = self.trust * (bounds.upper[j] - bounds.lower[j]);
                     let centre = lin.input(k)[j];
-                    let mut below = u.clone();
+                    let below = prog.new_non_negative();
+                    below.terms.push((u, 1.0));
                     below.constant += radius - centre;
-                    prog.non_negative(below);
-                    let mut above = Affine::scaled(&u, -1.0);
+                    let above = prog.new_non_negative();
+                    above.terms.push((u, -1.0));
                     above.constant += radius + centre;
-                    prog.non_negative(above);
                 }
             }
         }
