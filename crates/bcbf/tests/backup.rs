@@ -6,7 +6,7 @@
 use bcbf::backup::{BackupPlan, BrakeBackup, MpcBackup, MpcStatus, Schedule};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
-use bcbf::sensitivity::{rollout_open_loop, RolloutWork};
+use bcbf::sensitivity::{rollout_open_loop, stage_length_sensitivity, RolloutWork};
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::spec::{Predicate, Task};
 use nalgebra::DMatrix;
@@ -409,6 +409,18 @@ fn unreachable_target_is_infeasible_never_panics() {
         &mut RolloutWork::new(4, 2),
     );
     assert_eq!(states, plan.states);
+    // With the sensitivities of that rollout (the shifted plan gets them only when it is kept).
+    assert_eq!(sens, plan.sensitivities);
+    let mut stage_sens = vec![0.0; plan.states.len()];
+    stage_length_sensitivity(
+        &s.plant,
+        &states,
+        &plan.inputs,
+        plan.stage_dt,
+        &mut stage_sens,
+        &mut RolloutWork::new(4, 2),
+    );
+    assert_eq!(stage_sens, plan.stage_sensitivities);
 }
 
 /// At the deadline `t = b` the backup has expired and drops its plan.

@@ -160,14 +160,39 @@ impl BackupPlan {
         dt: f64,
         work: &mut RolloutWork,
     ) {
-        let m = self.m;
+        self.shift_states_from(prev, plant, x0, t, dt);
+        self.rollout(plant, x0, dt, work);
+    }
+
+    /// [`BackupPlan::shift_from`] without the sensitivities: the shifted inputs and their states
+    /// only (the same as `shift_from`'s), the sensitivities left stale until a
+    /// [`BackupPlan::rollout`] with the same `x0` and `dt`.
+    pub fn shift_states_from<P: Plant + ?Sized>(
+        &mut self,
+        prev: &BackupPlan,
+        plant: &P,
+        x0: &[f64],
+        t: f64,
+        dt: f64,
+    ) {
+        let (n, m) = (self.n, self.m);
         for k in 0..self.stages() {
             let tau = t + k as f64 * dt - prev.start_time;
             let u = prev.input_at(tau);
             self.inputs[k * m..(k + 1) * m].copy_from_slice(u);
         }
         self.start_time = t;
-        self.rollout(plant, x0, dt, work);
+        self.stage_dt = dt;
+        self.states[..n].copy_from_slice(x0);
+        for k in 0..self.stages() {
+            let (done, next) = self.states.split_at_mut((k + 1) * n);
+            plant.step(
+                &done[k * n..],
+                &self.inputs[k * m..(k + 1) * m],
+                dt,
+                &mut next[..n],
+            );
+        }
     }
 }
 

@@ -319,8 +319,9 @@ impl MpcBackup {
         };
         let warm = self.has_plan;
         if warm {
-            self.shifted
-                .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
+            // The shifted plan's sensitivities are computed only if it is kept (the iterations
+            // read its inputs and states).
+            self.shifted.shift_states_from(&self.plan, plant, x, t, dt);
             self.iterate.copy_from(&self.shifted);
         } else {
             self.cold_guess(&problem);
@@ -345,9 +346,7 @@ impl MpcBackup {
             };
         }
         if warm && !self.recovering {
-            std::mem::swap(&mut self.plan, &mut self.shifted);
-            self.plan.contracting = self.schedule.epsilon_contracting(t);
-            return MpcStatus::ShiftedPrevious;
+            return self.keep_shifted(plant, x, t);
         }
         // No plan reaches the target within H(t): plan for the least violation at the deadline b
         // itself (horizon b − t, which is all the task asks for, and contracts).
@@ -372,12 +371,20 @@ impl MpcBackup {
             };
         }
         if warm {
-            std::mem::swap(&mut self.plan, &mut self.shifted);
-            self.plan.contracting = self.schedule.epsilon_contracting(t);
-            return MpcStatus::ShiftedPrevious;
+            return self.keep_shifted(plant, x, t);
         }
         self.has_plan = false;
         MpcStatus::Infeasible
+    }
+
+    /// Keeps the previous plan shifted to `t` (by [`BackupPlan::shift_states_from`]) as the plan,
+    /// with its sensitivities.
+    fn keep_shifted<P: Plant + ?Sized>(&mut self, plant: &P, x: &[f64], t: f64) -> MpcStatus {
+        let dt = self.shifted.stage_dt;
+        self.shifted.rollout(plant, x, dt, &mut self.work);
+        std::mem::swap(&mut self.plan, &mut self.shifted);
+        self.plan.contracting = self.schedule.epsilon_contracting(t);
+        MpcStatus::ShiftedPrevious
     }
 
     /// Sequential convex iterations from `self.iterate`, which ends as the last iterate. Linearized
