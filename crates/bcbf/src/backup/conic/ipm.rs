@@ -37,7 +37,8 @@
 //! A warm-started solve first tries the polish from the previous solution's active rows, before
 //! any iteration: the MPC's successive programs mostly keep their active set, so that one polish
 //! (one or two factorizations) solves them, and the interior point runs only when it fails
-//! (paper run: all 595 warm starts end there; whole-run instructions 1.41 → 0.67 G).
+//! (paper run: all 595 warm starts end there; whole-run instructions 1.41 → 0.79 G, and 0.56 G
+//! with the later savings).
 //!
 //! One leaving row per round, not all of them: the MPC's programs are nearly linear in the inputs
 //! (their quadratic weight is 1e-4), so freeing several bounds at once — typically one input over
@@ -45,6 +46,13 @@
 //! 1e1–1e2 and the next rounds cascade; the true change is mostly one to three rows. Measured on the
 //! paper run at `K = 80`: 475 of 595 warm starts solved by the first polish when every such row
 //! left at once, 590 with one per round (BENCHMARKS.md).
+//!
+//! A hot start's rounds read the rows to change off the round's first solve, which is accurate to
+//! the weighting `δ`, and refine only a point that changes no row (then read it again): a round
+//! that changes rows needs nothing more accurate, and the point that is tested is always the
+//! refined one. A polish after the interior point reads them off the refined point only: its first
+//! guess holds many more rows, dependent ones among them, and deciding on the first solve there
+//! led 5 of the 1,425 three_obstacles programs to accepted points up to 1e-2 from the optimum.
 //!
 //! Termination follows Clarabel's criteria (feasibility residuals relative to the data and iterate
 //! sizes, absolute or relative duality gap). Primal infeasibility is reported on a scale-free Farkas
