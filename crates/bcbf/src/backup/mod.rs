@@ -160,7 +160,7 @@ impl BackupPlan {
         dt: f64,
         work: &mut RolloutWork,
     ) {
-        self.shift_states_from(prev, plant, x0, t, dt);
+        self.shift_inputs_from(prev, t, dt);
         self.rollout(plant, x0, dt, work);
     }
 
@@ -175,14 +175,9 @@ impl BackupPlan {
         t: f64,
         dt: f64,
     ) {
-        let (n, m) = (self.n, self.m);
-        for k in 0..self.stages() {
-            let tau = t + k as f64 * dt - prev.start_time;
-            let u = prev.input_at(tau);
-            self.inputs[k * m..(k + 1) * m].copy_from_slice(u);
-        }
-        self.start_time = t;
+        self.shift_inputs_from(prev, t, dt);
         self.stage_dt = dt;
+        let (n, m) = (self.n, self.m);
         self.states[..n].copy_from_slice(x0);
         for k in 0..self.stages() {
             let (done, next) = self.states.split_at_mut((k + 1) * n);
@@ -193,6 +188,17 @@ impl BackupPlan {
                 &mut next[..n],
             );
         }
+    }
+
+    /// The inputs of `prev` shifted to start at `t` with stage length `dt`.
+    fn shift_inputs_from(&mut self, prev: &BackupPlan, t: f64, dt: f64) {
+        let m = self.m;
+        for k in 0..self.stages() {
+            let tau = t + k as f64 * dt - prev.start_time;
+            let u = prev.input_at(tau);
+            self.inputs[k * m..(k + 1) * m].copy_from_slice(u);
+        }
+        self.start_time = t;
     }
 }
 
