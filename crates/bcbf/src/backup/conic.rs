@@ -207,10 +207,17 @@ pub struct ConicProgram {
 /// Rows kept for reuse: clearing keeps every row's storage, and rows are filled in place or copied
 /// term by term into kept slots (an [`Affine`] holds its terms inline, so moving one copies its
 /// whole inline array).
-#[derive(Debug, Default)]
+#[derive(Default)]
 struct RowPool {
     rows: Vec<Affine>,
     len: usize,
+}
+
+impl std::fmt::Debug for RowPool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // The rows in use only, not the kept ones past them.
+        f.debug_list().entries(self.iter()).finish()
+    }
 }
 
 impl RowPool {
