@@ -31,6 +31,23 @@ impl RolloutWork {
     }
 }
 
+/// The step Jacobians `A_k`, `B_k` at stage `k` of a plan whose stages all last `dt`, into `a`,
+/// `b`: a linear plant's depend on the stage length only, so they are evaluated at the first stage
+/// and kept in `a`, `b` for the others.
+pub(crate) fn stage_jacobians<P: Plant + ?Sized>(
+    plant: &P,
+    k: usize,
+    x: &[f64],
+    u: &[f64],
+    dt: f64,
+    a: &mut DMatrix<f64>,
+    b: &mut DMatrix<f64>,
+) {
+    if k == 0 || !plant.is_linear() {
+        plant.step_jacobians(x, u, dt, a, b);
+    }
+}
+
 /// Rolls the plant out from `x0` under the open-loop inputs (`K × m`, row-major by stage) with stage
 /// length `dt`, writing the `K + 1` states (row-major) and sensitivities `S_0..S_K`.
 pub fn rollout_open_loop<P: Plant + ?Sized>(
@@ -43,8 +60,6 @@ pub fn rollout_open_loop<P: Plant + ?Sized>(
     work: &mut RolloutWork,
 ) {
     let (n, m) = (plant.state_dim(), plant.input_dim());
-    // A linear plant's step Jacobians depend on the stage length only: one evaluation serves all.
-    let linear = plant.is_linear();
     let stages = inputs.len() / m;
     debug_assert_eq!(states.len(), (stages + 1) * n);
     debug_assert_eq!(sens.len(), stages + 1);
@@ -55,9 +70,7 @@ pub fn rollout_open_loop<P: Plant + ?Sized>(
         let xk = &done[k * n..];
         let uk = &inputs[k * m..(k + 1) * m];
         plant.step(xk, uk, dt, &mut next[..n]);
-        if k == 0 || !linear {
-            plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
-        }
+        stage_jacobians(plant, k, xk, uk, dt, &mut work.a, &mut work.b);
         let (prev, rest) = sens.split_at_mut(k + 1);
         work.a.mul_to(&prev[k], &mut rest[0]);
     }
@@ -77,15 +90,12 @@ pub fn stage_length_sensitivity<P: Plant + ?Sized>(
     work: &mut RolloutWork,
 ) {
     let (n, m) = (plant.state_dim(), plant.input_dim());
-    let linear = plant.is_linear();
     let stages = inputs.len() / m;
     debug_assert_eq!(out.len(), (stages + 1) * n);
     out[..n].iter_mut().for_each(|d| *d = 0.0);
     for k in 0..stages {
         let (xk, uk) = (&states[k * n..(k + 1) * n], &inputs[k * m..(k + 1) * m]);
-        if k == 0 || !linear {
-            plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
-        }
+        stage_jacobians(plant, k, xk, uk, dt, &mut work.a, &mut work.b);
         let (done, next) = out.split_at_mut((k + 1) * n);
         let (dk, dnext) = (&done[k * n..], &mut next[..n]);
         plant.vector_field(&states[(k + 1) * n..(k + 2) * n], uk, dnext);
@@ -113,7 +123,6 @@ pub fn rollout_closed_loop<P, F>(
     F: FnMut(&[f64], &mut [f64], &mut DMatrix<f64>),
 {
     let (n, m) = (plant.state_dim(), plant.input_dim());
-    let linear = plant.is_linear();
     states[..n].copy_from_slice(x0);
     sens[0].fill_with_identity();
     for k in 0..stages {
@@ -122,9 +131,7 @@ pub fn rollout_closed_loop<P, F>(
         let uk = &mut inputs[k * m..(k + 1) * m];
         policy(xk, uk, &mut work.k);
         plant.step(xk, uk, dt, &mut next[..n]);
-        if k == 0 || !linear {
-            plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
-        }
+        stage_jacobians(plant, k, xk, uk, dt, &mut work.a, &mut work.b);
         work.closed.copy_from(&work.a);
         work.closed.gemm(1.0, &work.b, &work.k, 1.0);
         let (prev, rest) = sens.split_at_mut(k + 1);
@@ -154,7 +161,6 @@ pub fn rollout_closed_loop_stage_length<P, F>(
     F: FnMut(&[f64], &mut [f64], &mut DMatrix<f64>),
 {
     let (n, m) = (plant.state_dim(), plant.input_dim());
-    let linear = plant.is_linear();
     debug_assert_eq!(states.len(), (stages + 1) * n);
     debug_assert_eq!(stage_sens.len(), (stages + 1) * n);
     states[..n].copy_from_slice(x0);
@@ -166,9 +172,7 @@ pub fn rollout_closed_loop_stage_length<P, F>(
         let uk = &mut inputs[k * m..(k + 1) * m];
         policy(xk, uk, &mut work.k);
         plant.step(xk, uk, dt, &mut next[..n]);
-        if k == 0 || !linear {
-            plant.step_jacobians(xk, uk, dt, &mut work.a, &mut work.b);
-        }
+        stage_jacobians(plant, k, xk, uk, dt, &mut work.a, &mut work.b);
         plant.step_length_derivative(xk, uk, dt, &mut work.step_dt);
         work.closed.copy_from(&work.a);
         work.closed.gemm(1.0, &work.b, &work.k, 1.0);

@@ -35,7 +35,7 @@ use super::conic::{
 use super::{BackupPlan, Schedule};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
-use crate::sensitivity::{rollout_closed_loop, RolloutWork};
+use crate::sensitivity::{rollout_closed_loop, stage_jacobians, RolloutWork};
 use crate::settings::{InputBounds, Settings};
 use crate::spec::{Predicate, Shape, StateFormula};
 use clarabel::solver::{DefaultSettings, SolverStatus};
@@ -718,14 +718,10 @@ impl MpcBackup {
             }
         }
         // Dynamics (17b), linearized around the iterate (exact for linear plants).
-        let linear = plant.is_linear();
         for k in 0..k_stages {
             let (xb, ub) = (lin.state(k), lin.input(k));
             plant.step(xb, ub, dt, &mut self.next);
-            // A linear plant's Jacobians are the same at every stage.
-            if k == 0 || !linear {
-                plant.step_jacobians(xb, ub, dt, &mut self.a, &mut self.b);
-            }
+            stage_jacobians(plant, k, xb, ub, dt, &mut self.a, &mut self.b);
             for i in 0..n {
                 let e = prog.new_equal_zero();
                 e.add_component(node(k + 1), i, 1.0);

@@ -1393,11 +1393,7 @@ impl Ipm {
         for ((r, &w), &b) in self.b3.iter_mut().zip(&self.w).zip(&rows.b[me..]) {
             *r = if w > 0.0 { b } else { 0.0 };
         }
-        let err = self
-            .rhs
-            .iter()
-            .chain(&self.b3)
-            .fold(0.0_f64, |a, v| a.max(v.abs()));
+        let err = self.residual_norm();
         if err <= target {
             return err;
         }
@@ -1429,11 +1425,7 @@ impl Ipm {
             for (((r, &w), &g), &b) in self.b3.iter_mut().zip(&self.w).zip(&self.gdz).zip(b) {
                 *r = if w > 0.0 { b - g } else { 0.0 };
             }
-            let err = self
-                .rhs
-                .iter()
-                .chain(&self.b3)
-                .fold(0.0_f64, |a, v| a.max(v.abs()));
+            let err = self.residual_norm();
             if err <= target || err > previous / REFINE_RATIO {
                 break;
             }
@@ -1441,6 +1433,14 @@ impl Ipm {
             self.solve_full_once(rows, cones);
             self.add_correction(1.0);
         }
+    }
+
+    /// `‖(rhs, b3)‖∞`: the size of the full system's residual (or right-hand side) held there.
+    fn residual_norm(&self) -> f64 {
+        self.rhs
+            .iter()
+            .chain(&self.b3)
+            .fold(0.0_f64, |a, v| a.max(v.abs()))
     }
 
     /// Exchanges the iterate `(z, yₑ, s, y)` with `(dz, dyₑ, ds, dy)`.
@@ -1708,11 +1708,7 @@ impl Ipm {
                 *r = b - (g - t);
             }
             self.t2 = t2;
-            let err = self
-                .rhs
-                .iter()
-                .chain(&self.b3)
-                .fold(0.0_f64, |a, v| a.max(v.abs()));
+            let err = self.residual_norm();
             if err > previous {
                 // The last correction made it worse: undo it.
                 self.add_correction(-1.0);
