@@ -300,6 +300,73 @@ fn warm_starts_agree_with_cold_starts() {
     }
 }
 
+/// A chain of programs whose active bounds move by about one stage per step (a plan's switching
+/// time crossing the stage grid): inputs `u_k ∈ [−1, 1]` of `x_{k+1} = x_k + u_k`, each pulled
+/// towards `m_k(t) = 2 − 0.35 (k − t)`, for `t` forwards and then back. Solved warm, as the MPC
+/// solves its steps, with and without `ConicProgram::begin_step`: every solution is the cold
+/// solve's to 1e-8, the steps' prediction changes rows, and it saves factorizations (measured:
+/// printed).
+#[test]
+fn predicted_active_rows_follow_a_moving_boundary() {
+    const N: usize = 40;
+    let build = |prog: &mut ConicProgram, t: f64| {
+        // Variables: u_0..u_{N−1}, then x_1..x_N.
+        prog.reset(2 * N, 1);
+        for k in 0..N {
+            prog.add_quadratic_cost(k, 1.0);
+            prog.add_linear_cost(k, -(2.0 - 0.35 * (k as f64 - t)));
+            prog.add_quadratic_cost(N + k, 1e-2);
+            let mut lo = Affine::term(k, 1.0);
+            lo.constant = 1.0;
+            prog.non_negative(lo);
+            let mut hi = Affine::term(k, -1.0);
+            hi.constant = 1.0;
+            prog.non_negative(hi);
+            // x_{k+1} − x_k − u_k = 0, with x_0 = 0.
+            let mut e = Affine::term(N + k, 1.0);
+            if k > 0 {
+                e.terms.push((N + k - 1, -1.0));
+            }
+            e.terms.push((k, -1.0));
+            prog.equal_zero(e);
+        }
+    };
+    let times: Vec<f64> = (0..30).chain((0..30).rev()).map(|t| t as f64).collect();
+    let mut counts = Vec::new();
+    for predict in [false, true] {
+        let mut warm = ConicProgram::default();
+        warm.set_solver(ConicSolver::Ipm);
+        warm.set_warm_start(true);
+        let mut prog = ConicProgram::default();
+        for (step, &t) in times.iter().enumerate() {
+            build(&mut prog, t);
+            if predict {
+                warm.begin_step();
+            }
+            warm.load(&prog);
+            let a = warm.solve(quiet_settings());
+            let b = prog.snapshot().solve(quiet_settings());
+            assert!(a.is_solved() && b.is_solved(), "step {step}");
+            let d = distance(&a.z, &b.z);
+            assert!(d <= 1e-8, "predict {predict}, step {step}: {d:.1e}");
+        }
+        let (whole, partial) = warm.factor_counts();
+        let (predicted, misses) = warm.prediction_counts();
+        let (_, _, hot) = warm.polish_counts();
+        println!(
+            "moving boundary, prediction {predict}: {whole} + {partial} factorizations, \
+             {hot} of {} steps solved by the first polish, {predicted} rows predicted, \
+             {misses} missed",
+            times.len() - 1
+        );
+        assert_eq!(predicted > 0, predict);
+        counts.push((whole + partial, hot));
+    }
+    // The prediction never costs the hot starts, and saves rounds.
+    assert!(counts[1].1 >= counts[0].1, "{counts:?}");
+    assert!(counts[1].0 < counts[0].0, "{counts:?}");
+}
+
 /// A shipped scenario, from `scenarios/`.
 fn load(file: &str) -> Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -793,6 +793,11 @@ impl ConicProgram {
         self.warm_start = on;
     }
 
+    /// Marks the next solve as the first of a new control step (see [`ipm::Ipm::begin_step`]).
+    pub fn begin_step(&mut self) {
+        self.ipm.solver.begin_step();
+    }
+
     /// Whether the structured solver polishes its solutions on their active rows (default on). See
     /// [`ipm::Ipm::solve`].
     pub fn set_polish(&mut self, on: bool) {
@@ -804,6 +809,19 @@ impl ConicProgram {
     pub fn polish_counts(&self) -> (usize, usize, usize) {
         let ipm = &self.ipm.solver;
         (ipm.polishes, ipm.polished, ipm.hot_starts)
+    }
+
+    /// The structured solver's whole and partial factorizations of its reduced system.
+    pub fn factor_counts(&self) -> (usize, usize) {
+        let ipm = &self.ipm.solver;
+        (ipm.factorizations, ipm.partial_factorizations)
+    }
+
+    /// The structured solver's active rows changed by the steps' predictions
+    /// ([`ConicProgram::begin_step`]), and the predictions that missed.
+    pub fn prediction_counts(&self) -> (usize, usize) {
+        let ipm = &self.ipm.solver;
+        (ipm.predicted, ipm.prediction_misses)
     }
 
     /// The structured solver's warm starts and, of those, the ones solved again from a cold start.

@@ -288,6 +288,12 @@ impl MpcBackup {
         self.has_plan.then_some(&self.plan)
     }
 
+    /// The convex program of the last subproblem, with its solver's counters
+    /// ([`ConicProgram::factor_counts`], [`ConicProgram::polish_counts`], …).
+    pub fn program(&self) -> &ConicProgram {
+        &self.program
+    }
+
     /// Forgets the previous plan.
     pub fn reset(&mut self) {
         self.has_plan = false;
@@ -323,6 +329,8 @@ impl MpcBackup {
             // read its inputs and states).
             self.shifted.shift_states_from(&self.plan, plant, x, t, dt);
             self.iterate.copy_from(&self.shifted);
+            // The solver's first guess of the active rows follows their trend over the last steps.
+            self.program.begin_step();
         } else {
             self.cold_guess(&problem);
         }

@@ -54,6 +54,17 @@
 //! guess holds many more rows, dependent ones among them, and deciding on the first solve there
 //! led 5 of the 1,425 three_obstacles programs to accepted points up to 1e-2 from the optimum.
 //!
+//! The first solve of a control step ([`Ipm::begin_step`], called by the MPC) starts from a
+//! prediction instead: each nonnegative row's trend over the solutions that ended the last two
+//! steps is extrapolated by one step (an active row leaves when `2y_t − y_{t−1} < 0`, an inactive
+//! one joins when `2s_t − s_{t−1} < 0`). A plan's switching times cross about `dt · K / H` stage
+//! boundaries per step, so the changes grow with `K`, and the trend of the rows next to a
+//! switching time foresees most of them: paper run at `K = 80`, the rounds that change rows went
+//! 719 → 423. If the predicted rows fail (10 rounds without settling) the previous solution's rows
+//! are tried before the interior point. Only step to step: between an SCP's iterations of one step
+//! the rows move with the linearization, not with time, and extrapolating them there cost the other
+//! scenarios more rounds than it saved.
+//!
 //! Termination follows Clarabel's criteria (feasibility residuals relative to the data and iterate
 //! sizes, absolute or relative duality gap). Primal infeasibility is reported on a scale-free Farkas
 //! certificate: `bᵀy < −ε_abs` and `‖Aᵀy‖₂ ≤ 1e-6 · (−bᵀy)` with `y` in the dual cone, so that no
@@ -482,6 +493,24 @@ pub struct Ipm {
     /// next warm-started solve.
     active: Vec<bool>,
     active_known: bool,
+    /// The last polished solution's slacks and multipliers of the nonnegative rows.
+    pol_s: Vec<f64>,
+    pol_y: Vec<f64>,
+    /// Those of the solution that ended the previous step ([`Ipm::begin_step`]), if known.
+    anchor_s: Vec<f64>,
+    anchor_y: Vec<f64>,
+    anchor_known: bool,
+    /// The active rows before the prediction, while the next solve has not tried it.
+    unpredicted: Vec<bool>,
+    prediction_pending: bool,
+    /// Active rows changed by the steps' predictions ([`Ipm::begin_step`]).
+    pub predicted: usize,
+    /// Predictions that missed: their polish failed, and the previous solution's rows were tried.
+    pub prediction_misses: usize,
+    /// Whole factorizations of the reduced system.
+    pub factorizations: usize,
+    /// Partial refactorizations (a polish round's changed rows on).
+    pub partial_factorizations: usize,
     /// The nonnegative rows a polish round moves into or out of the active set.
     changed: Vec<usize>,
     /// Polishes tried.
@@ -633,6 +662,8 @@ impl Ipm {
     /// Orders the reduced system and lays out its envelope for this structure.
     fn analyse(&mut self, n: usize, rows: &Rows, cones: &Cones) {
         self.analyses += 1;
+        self.anchor_known = false;
+        self.prediction_pending = false;
         let me = cones.eq;
         let nk = n + me;
         // Adjacency of the reduced system (variables 0..n, multipliers n..n+me), with a marker.
@@ -883,6 +914,15 @@ impl Ipm {
             v.resize(n + me, 0.0);
         }
         self.active.resize(mc, false);
+        self.unpredicted.resize(mc, false);
+        for v in [
+            &mut self.pol_s,
+            &mut self.pol_y,
+            &mut self.anchor_s,
+            &mut self.anchor_y,
+        ] {
+            v.resize(mc, 0.0);
+        }
         self.changed.reserve(mc);
         self.soc.resize(nsoc, SocScale::default());
         let maxc = (0..nsoc)
@@ -892,6 +932,35 @@ impl Ipm {
         let maxd = self.structure.cones.socs.iter().copied().max().unwrap_or(0);
         self.dense.resize(maxc * maxc, 0.0);
         self.u.resize(maxc.max(maxd), 0.0);
+    }
+
+    /// Marks the next solve as the first of a new control step: its first guess of the active
+    /// rows is extrapolated from the solutions that ended the last two steps.
+    pub fn begin_step(&mut self) {
+        if !self.active_known {
+            self.anchor_known = false;
+            return;
+        }
+        let ml = self.structure.cones.nonneg;
+        self.prediction_pending = false;
+        if self.anchor_known {
+            self.unpredicted[..ml].copy_from_slice(&self.active[..ml]);
+            for r in 0..ml {
+                let guess = if self.active[r] {
+                    2.0 * self.pol_y[r] - self.anchor_y[r] >= 0.0
+                } else {
+                    2.0 * self.pol_s[r] - self.anchor_s[r] < 0.0
+                };
+                if guess != self.active[r] {
+                    self.active[r] = guess;
+                    self.predicted += 1;
+                    self.prediction_pending = true;
+                }
+            }
+        }
+        self.anchor_s[..ml].copy_from_slice(&self.pol_s[..ml]);
+        self.anchor_y[..ml].copy_from_slice(&self.pol_y[..ml]);
+        self.anchor_known = true;
     }
 
     /// Solves the program; the solution is then in [`Ipm::z`].
@@ -1009,12 +1078,21 @@ impl Ipm {
         let mc = rows.len() - me;
         let nu = (cones.nonneg + cones.socs.len()) as f64;
 
+        let pending = std::mem::replace(&mut self.prediction_pending, false);
         let hot = warm && settings.polish && std::mem::replace(&mut self.active_known, false);
         if hot {
             // The previous solution's active rows first: when they are still the right ones, one
             // polish solves the program.
             let (pobj, dobj, _) = self.objectives(prog);
-            if self.polish(prog, (pobj, dobj), true) {
+            let mut solved = self.polish(prog, (pobj, dobj), true);
+            if !solved && pending {
+                // The step's prediction missed: the previous solution's own rows.
+                self.prediction_misses += 1;
+                let ml = cones.nonneg;
+                self.active[..ml].copy_from_slice(&self.unpredicted[..ml]);
+                solved = self.polish(prog, (pobj, dobj), true);
+            }
+            if solved {
                 self.hot_starts += 1;
                 return IpmResult {
                     status: IpmStatus::Solved,
@@ -1368,6 +1446,8 @@ impl Ipm {
             for r in 0..ml {
                 self.active[r] = self.w[r] > 0.0;
             }
+            self.pol_s[..ml].copy_from_slice(&self.ds[..ml]);
+            self.pol_y[..ml].copy_from_slice(&self.dy[..ml]);
             self.active_known = true;
             self.polished += 1;
         }
@@ -1508,6 +1588,7 @@ impl Ipm {
 
     /// Assembles `P + GᵀW²G` (+ regularization) and `Aₑ` and factors it.
     fn factor_kkt(&mut self, rows: &Rows, cones: &Cones) -> bool {
+        self.factorizations += 1;
         self.assemble::<false>(rows, cones, 0);
         self.env.factor_from(0, DYNAMIC_REG);
         self.env.d.iter().all(|d| d.is_finite())
@@ -1601,6 +1682,7 @@ impl Ipm {
         let Some(from) = from else {
             return true;
         };
+        self.partial_factorizations += 1;
         self.assemble::<true>(rows, cones, self.env.start[from]);
         self.env.factor_from(from, DYNAMIC_REG);
         self.env.d[from..].iter().all(|d| d.is_finite())
