@@ -56,14 +56,14 @@
 //!
 //! The first solve of a control step ([`Ipm::begin_step`], called by the MPC) starts from a
 //! prediction instead: each nonnegative row's trend over the solutions that ended the last two
-//! steps is extrapolated by one step (an active row leaves when `2y_t − y_{t−1} < 0`, an inactive
-//! one joins when `2s_t − s_{t−1} < 0`). A plan's switching times cross about `dt · K / H` stage
-//! boundaries per step, so the changes grow with `K`, and the trend of the rows next to a
-//! switching time foresees most of them: paper run at `K = 80`, the rounds that change rows went
-//! 719 → 423. If the predicted rows fail (10 rounds without settling) the previous solution's rows
-//! are tried before the interior point. Only step to step: between an SCP's iterations of one step
-//! the rows move with the linearization, not with time, and extrapolating them there cost the other
-//! scenarios more rounds than it saved.
+//! steps is extrapolated (a free row joins when `2s_t − s_{t−1} < 0`, an active one leaves when
+//! `y_t + 0.75 (y_t − y_{t−1}) < 0`: freeing a bound wrongly costs more than keeping it). A plan's
+//! switching times cross about `dt · K / H` stage boundaries per step, so the changes grow with
+//! `K`, and the trend of the rows next to a switching time foresees many of them: paper run at
+//! `K = 80`, the partial refactorizations went 732 → 464. If the predicted rows fail (10 rounds
+//! without settling) the previous solution's rows are tried before the interior point. Only step
+//! to step: between an SCP's iterations of one step the rows move with the linearization, not with
+//! time, and extrapolating them there cost the other scenarios more rounds than it saved.
 //!
 //! Termination follows Clarabel's criteria (feasibility residuals relative to the data and iterate
 //! sizes, absolute or relative duality gap). Primal infeasibility is reported on a scale-free Farkas
@@ -629,6 +629,12 @@ const POLISH_DELTA: f64 = 1e-8;
 const POLISH_STEPS: usize = 10;
 /// Active-set corrections of a polish, at most (each one factorization).
 const POLISH_ROUNDS: usize = 10;
+/// A step's prediction frees an active row when its multiplier's trend over the last step, taken
+/// this far (in steps), crosses zero (a free row joins when its slack's, taken one step, does).
+/// Less than a step because a bound freed wrongly costs more than one kept wrongly (the freed inputs
+/// swing, see [`Ipm::polish`]): whole runs, callgrind, 1 → 0.75: double_integrator_3d −1.4 %,
+/// three_obstacles −0.8 %, paper −0.5 %, paper at K = 80 +0.6 %.
+const PREDICT_LEAVE: f64 = 0.75;
 /// The share of the gap tolerance an active row's multiplier may take when the polished point
 /// clips it to zero; a more negative multiplier makes the row leave the active set.
 const POLISH_GAP_SHARE: f64 = 0.1;
@@ -947,7 +953,8 @@ impl Ipm {
             self.unpredicted[..ml].copy_from_slice(&self.active[..ml]);
             for r in 0..ml {
                 let guess = if self.active[r] {
-                    2.0 * self.pol_y[r] - self.anchor_y[r] >= 0.0
+                    let (y, y0) = (self.pol_y[r], self.anchor_y[r]);
+                    y + PREDICT_LEAVE * (y - y0) >= 0.0
                 } else {
                     2.0 * self.pol_s[r] - self.anchor_s[r] < 0.0
                 };
