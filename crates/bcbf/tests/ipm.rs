@@ -580,12 +580,19 @@ fn spread(d: &mut [f64]) -> [f64; 3] {
 /// optimum on most programs, and Clarabel's is not at any tolerance it reaches. Polished, ours is
 /// within 1e-6 of the optimum on every program at the MPC's tolerance 1e-9 and at 1e-10 and 1e-12
 /// (measured at most 1.1e-7), and its objective is within the tolerance of the optimum's. Unpolished, ours is the closer to the optimum in median,
-/// within 1.25× of Clarabel in the 90th percentile. All figures are printed; BENCHMARKS.md quotes
-/// them.
+/// within 1.25× of Clarabel in the 90th percentile. Clarabel's plans' states alone are closer to the
+/// optimum's than its inputs, and still beyond 1e-6 in median at 1e-9 and 1e-10 (measured 2.1e-5
+/// and 5.8e-6 on the paper's programs, 1.3e-6 at 1e-12). All figures are printed; BENCHMARKS.md
+/// quotes them.
 #[test]
 fn scenario_subproblems_reach_their_exact_optima() {
     for file in ["paper.toml", "three_obstacles.toml"] {
         let programs = scenario_programs(file);
+        // The MPC's variables: the inputs of the K stages, then the states x_1..x_K.
+        let scenario = load(file);
+        let stages = scenario.settings.stages;
+        let states = stages * scenario.plant.input_dim()
+            ..stages * (scenario.plant.input_dim() + scenario.plant.state_dim());
         let exact: Vec<Option<Vec<f64>>> = programs
             .iter()
             .map(|prog| {
@@ -600,8 +607,9 @@ fn scenario_subproblems_reach_their_exact_optima() {
         println!("{file}: {} programs, {found} exact optima", programs.len());
         assert!(found * 100 >= programs.len() * 99, "{file}: {found}");
         for tol in [1e-9, 1e-10, 1e-12] {
-            // Distances to the optimum: polished, unpolished, Clarabel.
+            // Distances to the optimum: polished, unpolished, Clarabel; Clarabel's plan states.
             let mut d = [Vec::new(), Vec::new(), Vec::new()];
+            let mut clarabel_states = Vec::new();
             // The most each solution's objective is above the optimum's, relative.
             let mut above = [0.0_f64; 3];
             for (prog, exact) in programs.iter().zip(&exact) {
@@ -623,19 +631,22 @@ fn scenario_subproblems_reach_their_exact_optima() {
                     d[k].push(distance(z, exact));
                     above[k] = above[k].max((prog.objective(z) - f) / f.abs().max(1.0));
                 }
+                clarabel_states.push(distance(&c.z[states.clone()], &exact[states.clone()]));
             }
             let count = d[0].len();
             assert!(count * 100 >= found * 95, "{file} at {tol:e}");
             let far = d[0].iter().filter(|&&v| v > 1e-6).count();
             let [polished, unpolished, clarabel] = d.map(|mut v| spread(&mut v));
+            let clarabel_states = spread(&mut clarabel_states);
             let show = |v: [f64; 3]| format!("{:.1e} / {:.1e} / {:.1e}", v[0], v[1], v[2]);
             println!(
                 "{file} at {tol:e}: distance to the optimum (median / p90 / max): polished {}, \
-                 unpolished {}, Clarabel {}; {far} of {count} polished beyond 1e-6; objective above \
-                 the optimum at most {:.1e} / {:.1e} / {:.1e}",
+                 unpolished {}, Clarabel {} (its plan's states alone {}); {far} of {count} polished \
+                 beyond 1e-6; objective above the optimum at most {:.1e} / {:.1e} / {:.1e}",
                 show(polished),
                 show(unpolished),
                 show(clarabel),
+                show(clarabel_states),
                 above[0],
                 above[1],
                 above[2]
@@ -651,6 +662,12 @@ fn scenario_subproblems_reach_their_exact_optima() {
             assert!(
                 unpolished[0] <= clarabel[0] && unpolished[1] <= 1.25 * clarabel[1],
                 "{file} at {tol:e}: {unpolished:?} vs {clarabel:?}"
+            );
+            // Clarabel's inputs are the far ones (bounds with multipliers near zero), its plan's
+            // states closer, yet not within 1e-6 of the optimum's in median.
+            assert!(
+                clarabel_states[0] <= clarabel[0] && clarabel_states[0] > 1e-7,
+                "{file} at {tol:e}: {clarabel_states:?} vs {clarabel:?}"
             );
         }
     }
