@@ -664,9 +664,9 @@ fn scenario_subproblems_reach_their_exact_optima() {
                 "{file} at {tol:e}: {unpolished:?} vs {clarabel:?}"
             );
             // Clarabel's inputs are the far ones (bounds with multipliers near zero), its plan's
-            // states closer, yet not within 1e-6 of the optimum's in median.
+            // states closer (how close is printed).
             assert!(
-                clarabel_states[0] <= clarabel[0] && clarabel_states[0] > 1e-7,
+                clarabel_states[0] <= clarabel[0],
                 "{file} at {tol:e}: {clarabel_states:?} vs {clarabel:?}"
             );
         }

@@ -60,8 +60,8 @@
 //! `y_t + 0.75 (y_t − y_{t−1}) < 0`: freeing a bound wrongly costs more than keeping it). A plan's
 //! switching times cross about `dt · K / H` stage boundaries per step, so the changes grow with
 //! `K`, and the trend of the rows next to a switching time foresees many of them: paper run at
-//! `K = 80`, the partial refactorizations went 732 → 464. If the predicted rows fail (10 rounds
-//! without settling) the previous solution's rows are tried before the interior point. Only step
+//! `K = 80`, the partial refactorizations went 732 → 464. If the polish from the predicted rows
+//! fails, the previous solution's rows are tried before the interior point. Only step
 //! to step: between an SCP's iterations of one step the rows move with the linearization, not with
 //! time, and extrapolating them there cost the other scenarios more rounds than it saved.
 //!
