@@ -270,6 +270,7 @@ fn run(
     output::write_steps(&out.join("steps.csv"), &run, &parts)?;
     output::write_samples(&out.join("samples.csv"), &run)?;
     let mut json = summary::json(&scenario, &run, &verdict);
+    json["solver"] = summary::solver_json(&filter, &scenario.task).into();
     if repeat > 1 {
         json["timing_us"]["repeat"] = summary::repeat_json(&timings);
     }

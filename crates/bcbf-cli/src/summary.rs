@@ -1,5 +1,6 @@
 //! The run's summary: `summary.json` and the printed human summary.
 
+use bcbf::filter::SafetyFilter;
 use bcbf::monitor::Verdict;
 use bcbf::scenario::Scenario;
 use bcbf::sim::Run;
@@ -171,6 +172,38 @@ pub fn json(scenario: &Scenario, run: &Run, verdict: &Verdict) -> Value {
         "filter_modified_steps": run.steps.iter().filter(|s| s.u.iter().zip(&s.u_ref).any(|(a, b)| (a - b).abs() > 1e-6)).count(),
         "final_state": run.final_state,
     })
+}
+
+/// `solver` in `summary.json`: per Eventually part with an MPC backup, its structured solver's
+/// counters over the run (feedback backups solve no program and are left out).
+pub fn solver_json(filter: &SafetyFilter, task: &Task) -> Vec<Value> {
+    let eventually =
+        (task.parts().iter().enumerate()).filter(|(_, p)| p.op == Temporal::Eventually);
+    eventually
+        .zip(filter.backups())
+        .filter_map(|((i, _), backup)| {
+            let program = backup.as_mpc()?.program();
+            let (warm_starts, cold_restarts) = program.warm_counts();
+            let (polishes, polished, hot_starts) = program.polish_counts();
+            let (whole, partial) = program.factor_counts();
+            let (predicted, misses) = program.prediction_counts();
+            let (analyses, refinements, _, _) = program.ipm_stats();
+            Some(json!({
+                "part": i + 1,
+                "warm_starts": warm_starts,
+                "cold_restarts": cold_restarts,
+                "hot_starts": hot_starts,
+                "polishes": polishes,
+                "polished": polished,
+                "factorizations": whole,
+                "partial_factorizations": partial,
+                "predicted_rows": predicted,
+                "prediction_misses": misses,
+                "analyses": analyses,
+                "refinements": refinements,
+            }))
+        })
+        .collect()
 }
 
 /// One line: satisfied or violated, with the robustness.

@@ -102,6 +102,21 @@ fn default_run_is_the_satisfied_paper_scenario() {
     ] {
         assert!(s["fallbacks"][key].is_u64(), "{key}");
     }
+    // The solver's counters, per MPC backup (parts 2 and 3): every step after a backup's first
+    // is a warm start, and the counters hold together.
+    let solver = s["solver"].as_array().unwrap();
+    assert_eq!(solver.len(), 2, "{solver:?}");
+    for (b, part) in solver.iter().zip([2, 3]) {
+        let n = |k: &str| b[k].as_u64().unwrap_or_else(|| panic!("{k} in {b}"));
+        assert_eq!(n("part"), part);
+        assert!(n("warm_starts") >= 250, "{b}");
+        assert!(
+            n("hot_starts") <= n("warm_starts") && n("polished") <= n("polishes"),
+            "{b}"
+        );
+        assert!(n("factorizations") >= n("hot_starts"), "{b}");
+        assert!(n("prediction_misses") <= n("predicted_rows"), "{b}");
+    }
     let printed = String::from_utf8_lossy(&o.stdout);
     assert!(printed.contains("satisfied"), "{printed}");
     assert!(printed.contains("reached at t ="), "{printed}");
