@@ -673,6 +673,106 @@ fn scenario_subproblems_reach_their_exact_optima() {
     }
 }
 
+/// Clarabel at its most accurate on these programs: equilibration off (its scaling of the data is
+/// what leaves the near-zero-multiplier bounds loose), iterative refinement to 1e-16, gap and
+/// feasibility tolerances `tol`. At 1e-9 with its defaults its solutions of the paper's
+/// subproblems were 3.8e-4 from the optimum in median; so set, 3.8e-9 at `tol = 1e-14`.
+fn clarabel_reference(tol: f64) -> DefaultSettings<f64> {
+    DefaultSettings {
+        equilibrate_enable: false,
+        iterative_refinement_reltol: 1e-16,
+        iterative_refinement_abstol: 1e-16,
+        iterative_refinement_max_iter: 50,
+        iterative_refinement_stop_ratio: 1.0,
+        ..at_tolerance(tol)
+    }
+}
+
+/// The MPC's solutions, as it computes them (the structured solver at its tolerance 1e-9, polished),
+/// against Clarabel's of the same convex subproblems at its most accurate
+/// ([`clarabel_reference`] at 1e-14), on every subproblem of the five MPC scenarios' closed loops:
+/// the issue's 1e-6, relative to the solution's scale `max(1, ‖z‖∞)`.
+///
+/// - Every polished solution is within 1e-6 of Clarabel's, except where Clarabel's is the one
+///   beyond 1e-6 from the exact optimum ([`exact_solution`], a dense active-set solve verified on
+///   every row) and ours is within 1e-6 of it; such programs are counted and at most 1 %
+///   (measured 2 of 599 paper programs, 3 of 1,425 in three_obstacles, 3 of double_integrator_3d's
+///   374 polished ones, all at bounds with multipliers near zero).
+/// - Programs with an active cone are not polished: their distances are printed, not asserted
+///   (double_integrator_3d's terminal balls: up to 2e-2), and their share is asserted to stay what
+///   it is (none in the paper's and three_obstacles' loops).
+#[test]
+fn mpc_solutions_agree_with_clarabel_at_its_closest() {
+    for (file, unpolished_share) in [
+        ("paper.toml", 0.0),
+        ("three_obstacles.toml", 0.0),
+        ("unicycle.toml", 0.02),
+        ("dynamic_unicycle.toml", 0.03),
+        ("double_integrator_3d.toml", 0.6),
+    ] {
+        let programs = scenario_programs(file);
+        let (mut near, mut unpolished, mut theirs_far) = (Vec::new(), Vec::new(), 0);
+        for (k, prog) in programs.iter().enumerate() {
+            let mut snap = prog.snapshot();
+            let Some(ours) = snap.solve_ipm(&quiet_settings()) else {
+                continue;
+            };
+            let polished = snap.polish_counts().1 > 0;
+            let theirs = prog.snapshot().solve_clarabel(clarabel_reference(1e-14));
+            if !(ours.is_solved() && theirs.is_solved()) {
+                assert_eq!(
+                    ours.is_solved(),
+                    theirs.is_solved(),
+                    "{file} program {k}: {:?} vs {:?}",
+                    ours.status,
+                    theirs.status
+                );
+                continue;
+            }
+            let d = distance(&ours.z, &theirs.z);
+            if !polished {
+                unpolished.push(d);
+                continue;
+            }
+            if d > 1e-6 {
+                let exact = exact_solution(prog, &ours.z)
+                    .unwrap_or_else(|| panic!("{file} program {k}: {d:.1e} and no exact optimum"));
+                let (o, t) = (distance(&ours.z, &exact), distance(&theirs.z, &exact));
+                assert!(
+                    o <= 1e-6 && t > 1e-6,
+                    "{file} program {k}: {d:.1e} apart; ours {o:.1e}, Clarabel's {t:.1e} from the optimum"
+                );
+                theirs_far += 1;
+            }
+            near.push(d);
+        }
+        let solved = near.len() + unpolished.len();
+        let polished = near.len();
+        let show = |v: [f64; 3]| format!("{:.1e} / {:.1e} / {:.1e}", v[0], v[1], v[2]);
+        let unpolished_spread = if unpolished.is_empty() {
+            "none".to_string()
+        } else {
+            show(spread(&mut unpolished))
+        };
+        println!(
+            "{file}: {solved} solved by both; polished {polished}, apart (median / p90 / max) {}, \
+             {theirs_far} beyond 1e-6 where Clarabel's is the far one; unpolished (an active cone) \
+             {}, apart {unpolished_spread}",
+            show(spread(&mut near)),
+            unpolished.len()
+        );
+        assert!(
+            theirs_far * 100 <= polished,
+            "{file}: {theirs_far} of {polished}"
+        );
+        assert!(
+            unpolished.len() as f64 <= unpolished_share * solved as f64,
+            "{file}: {} of {solved} unpolished",
+            unpolished.len()
+        );
+    }
+}
+
 /// The polish on the random programs of [`random_programs_agree_with_clarabel`]: wherever the
 /// exact optimum is found (the cones inactive there; 644 of the 1,227 solved), the polished
 /// solution at the MPC's 1e-9 is within 1e-6 of it (measured 1.6e-11, unpolished 2.3e-5), and at
