@@ -496,24 +496,47 @@ fn check_closed_loop(tol: Option<f64>, bound: f64) -> f64 {
 }
 
 /// An optimum of `prog` found independently of both interior-point solvers: active-set
-/// iterations on the dense KKT system of the linear rows (LU with partial pivoting; an SVD
-/// least-squares solve where the active rows are dependent), started from the rows nearly active
-/// at `start`. The cones are left out, so a program qualifies only when the point found holds every
-/// cone as well. The point returned is verified: every row and cone holds to 1e-9 and every
-/// multiplier of an active row is ≥ −1e-10, so it satisfies the KKT conditions of the whole
-/// program (the cones' multipliers zero), which for a convex program make it an optimum.
+/// iterations on the dense KKT system (LU with partial pivoting; an SVD least-squares solve where
+/// the active rows are dependent), started from the rows and cones nearly active at `start`. An
+/// active cone `(e₀, e₁, …)` is the constraint `φ(z) = e₀² − Σ eᵢ² = 0`, solved by Newton's method
+/// (sequential quadratic programming: its linearization and the Hessian `−ν ∇²φ` of its term in the
+/// Lagrangian, `ν` its multiplier). The point returned is verified: every row and cone holds to
+/// 1e-9, every multiplier of an active row or cone is ≥ −1e-10, no active cone is at its apex
+/// (`e₀ > 0`, so `−∇φ` spans its normal cone there) and the Newton steps have converged (the last
+/// below 1e-9, relative to the point's scale: near the round-off of the dense solve), so it
+/// satisfies the KKT conditions of the program, which for a convex program make it an optimum.
 fn exact_solution(prog: &ConicProgram, start: &[f64]) -> Option<Vec<f64>> {
     let n = prog.variables();
     let (p, q) = prog.costs();
     let (eq, ineq) = (prog.equalities(), prog.inequalities());
+    let cones: Vec<&[Affine]> = (0..prog.cone_count()).map(|c| prog.cone_rows(c)).collect();
+    // φ of a cone at z, and its gradient.
+    let phi = |cone: &[Affine], z: &[f64]| -> (f64, DVector<f64>) {
+        let mut g = DVector::<f64>::zeros(n);
+        let mut v = 0.0;
+        for (i, e) in cone.iter().enumerate() {
+            let sign = if i == 0 { 1.0 } else { -1.0 };
+            let ei = e.value(z);
+            v += sign * ei * ei;
+            for &(j, a) in &e.terms {
+                g[j] += 2.0 * sign * ei * a;
+            }
+        }
+        (v, g)
+    };
     let mut active: Vec<bool> = ineq.iter().map(|e| e.value(start) < 1e-7).collect();
-    for _ in 0..50 {
+    let mut cone_active: Vec<bool> = cones.iter().map(|c| cone_margin(c, start) < 1e-7).collect();
+    let mut nu = vec![0.0; cones.len()];
+    let mut z = start.to_vec();
+    for _ in 0..100 {
         let rows: Vec<&Affine> = eq
             .iter()
             .chain(ineq.iter().zip(&active).filter(|(_, &a)| a).map(|(e, _)| e))
             .collect();
-        let m = rows.len();
-        // [P −Cᵀ; C 0] (z, λ) = (−q, −c) for the rows C z + c = 0.
+        let held: Vec<usize> = (0..cones.len()).filter(|&c| cone_active[c]).collect();
+        let m = rows.len() + held.len();
+        // [P + H  −Cᵀ  −gᵀ; C 0 0; g 0 0] (z⁺, λ, ν) = (−q + H z, −c, g z − φ) for the rows
+        // C z + c = 0 and the held cones' linearizations φ + g (z⁺ − z) = 0, H = −Σ ν ∇²φ.
         let mut k = DMatrix::<f64>::zeros(n + m, n + m);
         let mut b = DVector::<f64>::zeros(n + m);
         for i in 0..n {
@@ -527,19 +550,61 @@ fn exact_solution(prog: &ConicProgram, start: &[f64]) -> Option<Vec<f64>> {
             }
             b[n + r] = -e.constant;
         }
+        let zv = DVector::from_column_slice(&z);
+        for (slot, &c) in (rows.len()..).zip(&held) {
+            // −ν ∇²φ = −2ν Σ ±aᵢaᵢᵀ.
+            let mut h = DMatrix::<f64>::zeros(n, n);
+            for (i, e) in cones[c].iter().enumerate() {
+                let sign = if i == 0 { 1.0 } else { -1.0 };
+                for &(j1, a1) in &e.terms {
+                    for &(j2, a2) in &e.terms {
+                        h[(j1, j2)] -= 2.0 * nu[c] * sign * a1 * a2;
+                    }
+                }
+            }
+            let hz = &h * &zv;
+            for i in 0..n {
+                b[i] += hz[i];
+                for j in 0..n {
+                    k[(i, j)] += h[(i, j)];
+                }
+            }
+            let (v, g) = phi(cones[c], &z);
+            for j in 0..n {
+                k[(n + slot, j)] = g[j];
+                k[(j, n + slot)] = -g[j];
+            }
+            b[n + slot] = g.dot(&zv) - v;
+        }
         let solves = |x: &DVector<f64>| (&k * x - &b).amax() <= 1e-10 * (1.0 + b.amax());
         let x = match k.clone().lu().solve(&b).filter(solves) {
             Some(x) => x,
             None => k.clone().svd(true, true).solve(&b, 1e-13).ok()?,
         };
-        let z = &x.as_slice()[..n];
-        // Add the most violated row left out, else drop the most negative multiplier.
+        let step = (0..n).fold(0.0_f64, |a, j| a.max((x[j] - z[j]).abs()));
+        z.copy_from_slice(&x.as_slice()[..n]);
+        for (slot, &c) in (rows.len()..).zip(&held) {
+            nu[c] = x[n + slot];
+        }
+        if step > 1e-9 * (1.0 + zv.amax()) && !held.is_empty() {
+            continue;
+        }
+        // Add the most violated row or cone left out, else drop the most negative multiplier.
         let violated = (0..ineq.len())
             .filter(|&r| !active[r])
-            .map(|r| (ineq[r].value(z), r))
+            .map(|r| (ineq[r].value(&z), r))
             .min_by(|a, b| a.0.total_cmp(&b.0));
         if let Some((_, r)) = violated.filter(|&(v, _)| v < -1e-10) {
             active[r] = true;
+            continue;
+        }
+        let cone_violated = (0..cones.len())
+            .filter(|&c| !cone_active[c])
+            .map(|c| (cone_margin(cones[c], &z), c))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((_, c)) = cone_violated.filter(|&(v, _)| v < -1e-10) {
+            cone_active[c] = true;
+            nu[c] = 0.0;
             continue;
         }
         let negative = (0..ineq.len())
@@ -551,9 +616,24 @@ fn exact_solution(prog: &ConicProgram, start: &[f64]) -> Option<Vec<f64>> {
             active[r] = false;
             continue;
         }
-        return (prog.violation(z) <= 1e-9).then(|| z.to_vec());
+        if let Some(&c) = held
+            .iter()
+            .filter(|&&c| nu[c] < -1e-10)
+            .min_by(|&&a, &&b| nu[a].total_cmp(&nu[b]))
+        {
+            cone_active[c] = false;
+            continue;
+        }
+        let apex = held.iter().any(|&c| cones[c][0].value(&z) <= 1e-9);
+        return (prog.violation(&z) <= 1e-9 && !apex).then_some(z);
     }
     None
+}
+
+/// `e₀(z) − ‖(e₁(z), …)‖` of a cone's rows: how far `z` is inside it.
+fn cone_margin(cone: &[Affine], z: &[f64]) -> f64 {
+    let tail: f64 = cone[1..].iter().map(|e| e.value(z).powi(2)).sum();
+    cone[0].value(z) - tail.sqrt()
 }
 
 /// The distance of `z` from `exact`, relative to max(1, ‖exact‖∞).
@@ -694,24 +774,27 @@ fn clarabel_reference(tol: f64) -> DefaultSettings<f64> {
 /// the issue's 1e-6, relative to the solution's scale `max(1, ‖z‖∞)`.
 ///
 /// - Every polished solution is within 1e-6 of Clarabel's, except where Clarabel's is the one
-///   beyond 1e-6 from the exact optimum ([`exact_solution`], a dense active-set solve verified on
-///   every row) and ours is within 1e-6 of it; such programs are counted and at most 1 %
-///   (measured 2 of 599 paper programs, 3 of 1,425 in three_obstacles, 3 of double_integrator_3d's
-///   374 polished ones, all at bounds with multipliers near zero).
-/// - Programs with an active cone are not polished: their distances are printed, not asserted
-///   (double_integrator_3d's terminal balls: up to 2e-2), and their share is asserted to stay what
-///   it is (none in the paper's and three_obstacles' loops).
+///   beyond 1e-6 from the exact optimum ([`exact_solution`], a dense active-set solve whose KKT
+///   conditions are verified) and ours is within 1e-6 of it. Where Clarabel reports `Solved`,
+///   such programs are at most 1 % (measured 2 of 599 paper programs, 3 of 1,425 in
+///   three_obstacles, 3 of double_integrator_3d's, at bounds with multipliers near zero); where it
+///   stops at `AlmostSolved` they are counted and printed (176 of double_integrator_3d's 800, whose
+///   per-stage cones it does not take to 1e-14).
+/// - The solutions the polish did not take (the interior point's) are printed, not asserted, and
+///   are asserted to stay rare (measured none in the paper's and three_obstacles' loops, 1, 2 and
+///   4 in the others).
 #[test]
 fn mpc_solutions_agree_with_clarabel_at_its_closest() {
     for (file, unpolished_share) in [
         ("paper.toml", 0.0),
         ("three_obstacles.toml", 0.0),
-        ("unicycle.toml", 0.02),
-        ("dynamic_unicycle.toml", 0.03),
-        ("double_integrator_3d.toml", 0.6),
+        ("unicycle.toml", 0.005),
+        ("dynamic_unicycle.toml", 0.005),
+        ("double_integrator_3d.toml", 0.01),
     ] {
         let programs = scenario_programs(file);
-        let (mut near, mut unpolished, mut theirs_far) = (Vec::new(), Vec::new(), 0);
+        let (mut near, mut unpolished, mut theirs_far, mut almost_far) =
+            (Vec::new(), Vec::new(), 0, 0);
         for (k, prog) in programs.iter().enumerate() {
             let mut snap = prog.snapshot();
             let Some(ours) = snap.solve_ipm(&quiet_settings()) else {
@@ -742,7 +825,11 @@ fn mpc_solutions_agree_with_clarabel_at_its_closest() {
                     o <= 1e-6 && t > 1e-6,
                     "{file} program {k}: {d:.1e} apart; ours {o:.1e}, Clarabel's {t:.1e} from the optimum"
                 );
-                theirs_far += 1;
+                if theirs.status == SolverStatus::AlmostSolved {
+                    almost_far += 1;
+                } else {
+                    theirs_far += 1;
+                }
             }
             near.push(d);
         }
@@ -756,8 +843,8 @@ fn mpc_solutions_agree_with_clarabel_at_its_closest() {
         };
         println!(
             "{file}: {solved} solved by both; polished {polished}, apart (median / p90 / max) {}, \
-             {theirs_far} beyond 1e-6 where Clarabel's is the far one; unpolished (an active cone) \
-             {}, apart {unpolished_spread}",
+             beyond 1e-6 where Clarabel's is the far one: {theirs_far} it reports solved, \
+             {almost_far} it reports almost solved; not polished {}, apart {unpolished_spread}",
             show(spread(&mut near)),
             unpolished.len()
         );
@@ -774,14 +861,16 @@ fn mpc_solutions_agree_with_clarabel_at_its_closest() {
 }
 
 /// The polish on the random programs of [`random_programs_agree_with_clarabel`]: wherever the
-/// exact optimum is found (the cones inactive there; 644 of the 1,227 solved), the polished
-/// solution at the MPC's 1e-9 is within 1e-6 of it (measured 1.6e-11, unpolished 2.3e-5), and at
-/// least 90 % of those solves take their polish (measured all).
+/// exact optimum is found (1,229 programs, 585 of them with an active cone, which
+/// the polish holds on its boundary), the polished solution at the MPC's 1e-9 is within 1e-6 of it
+/// (measured 1.6e-11; the interior point alone 2.3e-5), at most 2 % of those solves end without
+/// the polish (measured none), and at least 90 % of all polishes tried are taken (measured all).
 #[test]
 fn polished_random_programs_are_exact() {
     let mut rng = Rng(11);
     let mut prog = ConicProgram::default();
     let (mut checked, mut worst, mut unpolished_worst) = (0, 0.0_f64, 0.0_f64);
+    let (mut not_polished, mut at_boundary) = (0, 0);
     let mut solver = ConicProgram::default();
     for _ in 0..2000 {
         random_program(&mut prog, &mut rng);
@@ -795,6 +884,7 @@ fn polished_random_programs_are_exact() {
             continue;
         };
         solver.load(&prog);
+        let before = solver.polish_counts().1;
         let Some(b) = solver.solve_ipm(&quiet_settings()) else {
             continue;
         };
@@ -804,16 +894,28 @@ fn polished_random_programs_are_exact() {
             .solve_ipm(&quiet_settings())
             .expect("decided with the polish");
         checked += 1;
-        worst = worst.max(distance(&b.z, &exact));
+        if solver.polish_counts().1 > before {
+            worst = worst.max(distance(&b.z, &exact));
+        } else {
+            not_polished += 1;
+        }
+        if (0..prog.cone_count()).any(|c| cone_margin(prog.cone_rows(c), &exact) < 1e-7) {
+            at_boundary += 1;
+        }
         unpolished_worst = unpolished_worst.max(distance(&c.z, &exact));
     }
     let (tried, taken, _) = solver.polish_counts();
     println!(
-        "random programs: {checked} with an exact optimum; polished within {worst:.1e} of it \
-         (unpolished {unpolished_worst:.1e}); {taken} of {tried} polishes taken"
+        "random programs: {checked} with an exact optimum, {at_boundary} of them with an active \
+         cone; polished ones within {worst:.1e} of it (the interior point alone \
+         {unpolished_worst:.1e}); {not_polished} not polished; {taken} of {tried} polishes taken"
     );
-    assert!(checked >= 500, "{checked}");
+    assert!(
+        checked >= 1000 && at_boundary >= 400,
+        "{checked}, {at_boundary}"
+    );
     assert!(worst <= 1e-6, "{worst}");
+    assert!(not_polished * 50 <= checked, "{not_polished} of {checked}");
     assert!(taken * 10 >= tried * 9, "{taken} of {tried}");
 }
 

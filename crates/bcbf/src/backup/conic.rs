@@ -781,6 +781,11 @@ impl ConicProgram {
         self.socs.len()
     }
 
+    /// The rows `(e₀, e₁, …)` of second-order cone `c` (`e₀ ≥ ‖(e₁, …)‖`), `c < cone_count()`.
+    pub fn cone_rows(&self, c: usize) -> &[Affine] {
+        self.socs.cone(c)
+    }
+
     /// Chooses the solver of [`ConicProgram::solve`].
     pub fn set_solver(&mut self, solver: ConicSolver) {
         self.solver = solver;

@@ -31,8 +31,22 @@
 //! whose input bounds are active with multipliers near zero: an interior point reaches such a bound
 //! only as its complementarity vanishes, so at the MPC's tolerance of 1e-9 single inputs sat up to
 //! 2e-2 (relative to scale) from the optimum, where polished solutions are within 4e-8 of it on
-//! all of the paper run's 599 programs (BENCHMARKS.md). Programs with an active cone are not
-//! polished.
+//! all of the paper run's 599 programs (BENCHMARKS.md).
+//!
+//! A second-order cone the iterate holds active (`s₀ − ‖s₁‖ < y₀`) is held on its boundary in the
+//! polish: linearized at the projection `s̃` of its slack on the boundary, whose tangent plane
+//! `n̂ᵀs = 0` passes through the apex, as one more row weighted `1/δ`, with the boundary's curvature
+//! `ν/‖s̃‖ · Π(−J)Π` (`ν` its multiplier along the unit normal `n̂`, `Π` the projection on the
+//! tangent plane) in the cone's block of the reduced matrix, and the multiplier of the last
+//! linearization carried over (so the penalty's error `δ(ν − ν₀)` vanishes as the steps
+//! converge). When no row changes, each held cone whose slack is off the boundary or whose
+//! linearization point moved is linearized anew at the slack: Newton's method on the boundary, at
+//! most 12 steps, refactoring from the cone's first row. Cones join and leave like rows (violated,
+//! or `ν < 0`). Without this, every program with an active cone (the MPC's terminal and per-stage
+//! balls, 54 % of double_integrator_3d's subproblems) kept the interior point's solution, up to
+//! 2e-2 from Clarabel's; held, 796 of its 800 are polished, all within 1e-6 of the exact optimum
+//! where one is found, and the run's filter steps take a third fewer instructions (the hot starts
+//! hold too).
 //!
 //! A warm-started solve first tries the polish from the previous solution's active rows, before
 //! any iteration: the MPC's successive programs mostly keep their active set, so that one polish
@@ -414,9 +428,30 @@ enum Scale {
 }
 
 /// The scaling of one second-order cone: `W = η [w₀ w₁ᵀ; w₁ I + w₁w₁ᵀ/(1 + w₀)]`, `W² = η²(2wwᵀ − J)`.
+///
+/// The cone's block of the reduced matrix is `G_cᵀ M G_c`: `M = W² = uu · w̄w̄ᵀ − jj · J`
+/// (`uu = 2η²`, `jj = η²`) in the interior point. In a polish that holds the cone active (`tangent`),
+/// its linearization at a boundary point `s̃`: `M = uu · n̂n̂ᵀ + jj · Π(−J)Π` with `w̄ = n̂` the unit
+/// normal there, `Π = I − n̂n̂ᵀ`, `uu = 1/δ`, `jj = ν/‖s̃‖` ([`Ipm::linearize_cone`]); since
+/// `n̂ᵀJn̂ = 0`, `Π(−J)Π = −J + n̂m̂ᵀ + m̂n̂ᵀ` with `m̂ = Jn̂`. Zero for a cone a polish leaves out.
 #[derive(Debug, Default, Clone, Copy)]
 struct SocScale {
     eta: f64,
+    uu: f64,
+    jj: f64,
+    tangent: bool,
+}
+
+impl SocScale {
+    /// The Nesterov–Todd scaling of factor `η`.
+    fn nt(eta: f64) -> Self {
+        SocScale {
+            eta,
+            uu: 2.0 * eta * eta,
+            jj: eta * eta,
+            tangent: false,
+        }
+    }
 }
 
 /// The interior-point solver and its workspace.
@@ -467,6 +502,7 @@ pub struct Ipm {
     work: Vec<f64>,
     dense: Vec<f64>,
     u: Vec<f64>,
+    u2: Vec<f64>,
     p: Vec<f64>,
     b3: Vec<f64>,
     b30: Vec<f64>,
@@ -513,6 +549,15 @@ pub struct Ipm {
     pub partial_factorizations: usize,
     /// The nonnegative rows a polish round moves into or out of the active set.
     changed: Vec<usize>,
+    /// The cones a polish round holds, frees or linearizes anew.
+    cones_changed: Vec<usize>,
+    /// Per cone in a polish: whether it is held active, and its multiplier `ν` along the unit
+    /// normal of its linearization; per cone row, the boundary point `s̃` it is linearized at, and
+    /// `ν n̂` (zero elsewhere), the multiplier the last linearization carries over.
+    cone_on: Vec<bool>,
+    cone_nu: Vec<f64>,
+    cone_s: Vec<f64>,
+    cone_shift: Vec<f64>,
     /// Polishes tried.
     pub polishes: usize,
     /// Polished points taken.
@@ -629,6 +674,8 @@ const POLISH_DELTA: f64 = 1e-8;
 const POLISH_STEPS: usize = 10;
 /// Active-set corrections of a polish, at most (each one factorization).
 const POLISH_ROUNDS: usize = 10;
+/// The most relinearizations of the active cones in one polish (Newton steps on their boundary).
+const POLISH_NEWTON: usize = 12;
 /// A step's prediction frees an active row when its multiplier's trend over the last step, taken
 /// this far (in steps), crosses zero (a free row joins when its slack's, taken one step, does).
 /// Less than a step because a bound freed wrongly costs more than one kept wrongly (the freed inputs
@@ -913,6 +960,8 @@ impl Ipm {
             &mut self.ysol,
             &mut self.gsol,
             &mut self.gdz,
+            &mut self.cone_s,
+            &mut self.cone_shift,
         ] {
             v.resize(mc, 0.0);
         }
@@ -929,7 +978,13 @@ impl Ipm {
         ] {
             v.resize(mc, 0.0);
         }
+        // Zero outside the cones' rows, which only the polish writes.
+        self.cone_shift.iter_mut().for_each(|v| *v = 0.0);
         self.changed.reserve(mc);
+        self.cones_changed.reserve(nsoc);
+        self.cone_on.clear();
+        self.cone_on.resize(nsoc, false);
+        self.cone_nu.resize(nsoc, 0.0);
         self.soc.resize(nsoc, SocScale::default());
         let maxc = (0..nsoc)
             .map(|c| self.clique_ptr[c + 1] - self.clique_ptr[c])
@@ -938,6 +993,7 @@ impl Ipm {
         let maxd = self.structure.cones.socs.iter().copied().max().unwrap_or(0);
         self.dense.resize(maxc * maxc, 0.0);
         self.u.resize(maxc.max(maxd), 0.0);
+        self.u2.resize(maxc, 0.0);
     }
 
     /// Marks the next solve as the first of a new control step: its first guess of the active
@@ -1116,7 +1172,7 @@ impl Ipm {
             // Initial point: the least-squares solve with W = I, shifted into the cones.
             self.w.iter_mut().for_each(|v| *v = 1.0);
             for sc in self.soc.iter_mut() {
-                sc.eta = 1.0;
+                *sc = SocScale::nt(1.0);
             }
             self.identity_soc_scaling(cones);
             if !self.factor_kkt(rows, cones) {
@@ -1303,13 +1359,15 @@ impl Ipm {
     }
 
     /// Polishes the iterate: solves the program with the nonnegative rows the iterate holds active
-    /// (`y > s`) as equalities and the other rows and the cones left out, on the same envelope
-    /// (the active rows weighted `1/δ`, [`POLISH_DELTA`]) with refinement on the exact system
-    /// `[P Aₑᵀ G_Aᵀ; Aₑ 0 0; G_A 0 0]`. The polished point, with its slacks and multipliers
-    /// projected on the cones, replaces the primal and equality-dual iterate if it passes the
-    /// stopping test (`settings`); it then holds complementarity exactly, where an interior point
-    /// only approaches it. Nothing changes when a cone is active (`s₀ − ‖s₁‖ ≤ y₀ − ‖y₁‖`), when
-    /// the factorization fails or when the test fails. The slacks and cone multipliers stay the
+    /// (`y > s`) as equalities, the cones it holds active on their boundary (linearized, with the
+    /// boundary's curvature and Newton steps, [`Ipm::linearize_cone`]) and the other rows and
+    /// cones left out, on the same envelope (the active rows weighted `1/δ`, [`POLISH_DELTA`])
+    /// with refinement on the exact system `[P Aₑᵀ G_Aᵀ; Aₑ 0 0; G_A 0 0]`. The polished point,
+    /// with its slacks and multipliers projected on the cones, replaces the primal and
+    /// equality-dual iterate if it passes the stopping test (`settings`); it then holds
+    /// complementarity exactly, where an interior point only approaches it. Nothing changes when
+    /// the factorization fails, a cone's slack reaches its apex, the rounds or Newton steps run
+    /// out, or the test fails. The slacks and cone multipliers stay the
     /// interior point's, for the next warm start. `hot`: the first guess is the last polished
     /// solution's active set instead of the iterate's, and the polished slacks and multipliers are
     /// kept as well (there is no interior point of this program).
@@ -1342,35 +1400,48 @@ impl Ipm {
             };
             self.w[r] = if active { weight } else { 0.0 };
         }
+        // A cone the iterate holds active (its slack nearer the boundary than its multiplier is
+        // large: `s₀ − ‖s₁‖ < y₀`; both lie on the boundary at an active cone's optimum, where a
+        // free cone's multiplier is zero) is linearized at its slack's projection on the
+        // boundary, with its multiplier's component along the normal there; the others are left
+        // out.
         let mut r0 = ml;
         for (c, &dim) in cones.socs.iter().enumerate() {
             let (s, y) = (&self.s[r0..r0 + dim], &self.y[r0..r0 + dim]);
-            if s[0] - tail_norm(s) <= y[0] - tail_norm(y) {
-                return false;
+            let on = s[0] - tail_norm(s) < y[0];
+            self.cone_off(c, r0, dim);
+            if on {
+                self.cone_s[r0..r0 + dim].copy_from_slice(&self.s[r0..r0 + dim]);
+                if !self.linearize_cone(c, r0, dim, None) {
+                    return false;
+                }
             }
-            self.w[r0..r0 + dim].iter_mut().for_each(|w| *w = 0.0);
-            self.soc[c].eta = 0.0;
             r0 += dim;
         }
         let tol_p = settings.tol_feas * (1.0 + norm_b);
         let tol_d = settings.tol_feas * (1.0 + norm_q);
         self.changed.clear();
-        for round in 0..POLISH_ROUNDS {
-            let factored = if round == 0 {
+        self.cones_changed.clear();
+        let (mut rounds, mut newton) = (0, 0);
+        loop {
+            let factored = if rounds == 0 && newton == 0 {
                 self.factor_kkt(rows, cones)
             } else {
                 self.refactor_rows(rows, cones)
             };
             self.changed.clear();
+            self.cones_changed.clear();
             if !factored {
                 return false;
             }
             // A hot start's rows to change are read off the first solve, accurate to the weighting
             // (`δ` relative): a round that changes rows needs no more, and only a point that
             // changes none is refined and read again. After the interior point, whose guess holds
-            // more rows and dependent ones, the rows are read off the refined point only.
+            // more rows and dependent ones, the rows are read off the refined point only; so are
+            // they while a cone is held (its linearization is tested on the refined point).
             let zero = self.polish_start(prog, target);
-            let mut refined = !hot;
+            let mut relinearized = false;
+            let mut refined = !hot || self.cone_on.iter().any(|&on| on);
             if refined {
                 self.polish_refine(prog, target, zero);
             }
@@ -1397,22 +1468,47 @@ impl Ipm {
                         }
                     }
                 }
-                if let Some((r, _)) = leaving {
-                    self.w[r] = 0.0;
-                    self.changed.push(r);
+                // The cones the same way: a violated one joins, and a held one whose multiplier
+                // is the most negative of all leaves instead of a row.
+                match (leaving, self.cone_changes(prog, tol_p, tol_d)) {
+                    (_, None) => return false,
+                    (Some((_, y)), Some(Some((c, nu)))) if nu < y => self.leave_cone(prog, c),
+                    (_, Some(Some((c, _)))) if leaving.is_none() => self.leave_cone(prog, c),
+                    (Some((r, _)), _) => {
+                        self.w[r] = 0.0;
+                        self.changed.push(r);
+                    }
+                    (None, Some(_)) => {}
                 }
-                if !self.changed.is_empty() || refined {
+                if !self.changed.is_empty() || !self.cones_changed.is_empty() {
+                    break;
+                }
+                if refined {
+                    // No row or cone changes: the held cones' linearizations, on the refined
+                    // point.
+                    if !self.relinearize_cones(prog, tol_p, tol_d) {
+                        return false;
+                    }
+                    if !self.cones_changed.is_empty() {
+                        relinearized = true;
+                        newton += 1;
+                        if newton > POLISH_NEWTON {
+                            return false;
+                        }
+                    }
                     break;
                 }
                 self.polish_refine(prog, target, zero);
                 refined = true;
             }
-            if self.changed.is_empty() {
+            if !self.changed.is_empty() || (!self.cones_changed.is_empty() && !relinearized) {
+                rounds += 1;
+                if rounds >= POLISH_ROUNDS {
+                    return false;
+                }
+            } else if self.cones_changed.is_empty() {
                 break;
             }
-        }
-        if !self.changed.is_empty() {
-            return false;
         }
         // The candidate: slacks h − G z, projected on the cones, and the multipliers on the
         // orthant; tested in place of the iterate, which is put back if it fails.
@@ -1436,6 +1532,12 @@ impl Ipm {
         }
         for y in &mut self.dy[..ml] {
             *y = y.max(0.0);
+        }
+        let mut r0 = ml;
+        for &dim in &cones.socs {
+            let y = &mut self.dy[r0..r0 + dim];
+            y[0] = y[0].max(tail_norm(y));
+            r0 += dim;
         }
         self.swap_candidate();
         let m = self.measure(prog);
@@ -1477,16 +1579,163 @@ impl Ipm {
             *r = -q;
         }
         r2.copy_from_slice(&rows.b[..me]);
-        for ((r, &w), &b) in self.b3.iter_mut().zip(&self.w).zip(&rows.b[me..]) {
+        let ml = cones.nonneg;
+        for ((r, &w), &b) in self.b3[..ml].iter_mut().zip(&self.w).zip(&rows.b[me..]) {
             *r = if w > 0.0 { b } else { 0.0 };
         }
-        let err = self.residual_norm();
-        if err <= target {
-            return err;
+        // A held cone: `y_c = ν n̂ + M (G_c z − (b_c − s̃))`, its carried-over `ν n̂` moved to the
+        // right-hand side.
+        let held = self.cone_on.iter().any(|&on| on);
+        let mut r0 = ml;
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            for r in r0..r0 + dim {
+                self.b3[r] = if self.cone_on[c] {
+                    rows.b[me + r] - self.cone_s[r]
+                } else {
+                    0.0
+                };
+            }
+            r0 += dim;
         }
-        self.solve_full_once(rows, cones);
-        self.add_correction(1.0);
+        if held {
+            self.cone_cols
+                .add_t(&self.cone_shift, -1.0, &mut self.rhs[..n]);
+        }
+        let err = self.residual_norm();
+        if err > target {
+            self.solve_full_once(rows, cones);
+            self.add_correction(1.0);
+        }
+        if held {
+            for (y, &t) in self.dy[ml..].iter_mut().zip(&self.cone_shift[ml..]) {
+                *y += t;
+            }
+        }
         err
+    }
+
+    /// Leaves cone `c` (rows `r0..r0 + dim`) out of the polish: its block of the reduced matrix
+    /// is zero (so its rows' `w` are not read) and so is its carried-over multiplier.
+    fn cone_off(&mut self, c: usize, r0: usize, dim: usize) {
+        if std::mem::replace(&mut self.cone_on[c], false) {
+            self.cone_shift[r0..r0 + dim]
+                .iter_mut()
+                .for_each(|v| *v = 0.0);
+        }
+        self.cone_nu[c] = 0.0;
+        self.soc[c] = SocScale::default();
+    }
+
+    /// Holds cone `c` (rows `r0..r0 + dim`) active in the polish, linearized at the projection
+    /// `s̃ = t (1, x̂)`, `t = (s₀ + ‖x‖)/2`, of the slack `s = (s₀, x)` in `cone_s` (replaced by
+    /// `s̃`) on the cone's boundary: the tangent plane there passes through the apex, `n̂ᵀs = 0`
+    /// with the unit normal `n̂ = (1, −x̂)/√2`, and the curvature of the boundary enters as the
+    /// Hessian `ν/‖s̃‖ · (−J)` (`ν`: the multiplier along `n̂`, from `nu` or else the iterate's
+    /// `n̂ᵀy`; `−J` restricted to the tangent plane is the boundary's second fundamental form,
+    /// `‖s̃‖` times the curvature). False at the apex, where no normal exists.
+    fn linearize_cone(&mut self, c: usize, r0: usize, dim: usize, nu: Option<f64>) -> bool {
+        let s = &mut self.cone_s[r0..r0 + dim];
+        let norm = tail_norm(s);
+        let t = 0.5 * (s[0] + norm);
+        if !(norm > 1e-12 * (1.0 + s[0].abs()) && t > 0.0) {
+            return false;
+        }
+        let n0 = std::f64::consts::FRAC_1_SQRT_2;
+        self.w[r0] = n0;
+        s[0] = t;
+        for i in 1..dim {
+            let x = s[i] / norm;
+            s[i] = t * x;
+            self.w[r0 + i] = -n0 * x;
+        }
+        let n = &self.w[r0..r0 + dim];
+        let nu = nu.unwrap_or_else(|| dot(n, &self.y[r0..r0 + dim]));
+        for (v, &n) in self.cone_shift[r0..r0 + dim].iter_mut().zip(n) {
+            *v = nu * n;
+        }
+        self.cone_on[c] = true;
+        self.cone_nu[c] = nu;
+        self.soc[c] = SocScale {
+            eta: 0.0,
+            uu: 1.0 / POLISH_DELTA,
+            jj: nu.max(0.0) / (std::f64::consts::SQRT_2 * t),
+            tangent: true,
+        };
+        true
+    }
+
+    /// The cones' part of a polish round, on its solve (`gdz`): each cone left out that the point
+    /// violates joins (linearized at its slack, `ν = 0`, into `cones_changed`). Returns the held
+    /// cone whose multiplier `ν = ν₀ − n̂ᵀs/δ` (`s = b_c − G_c z`) is the most negative below
+    /// `−tol_d`, if any; `None` when a cone cannot be linearized.
+    fn cone_changes(
+        &mut self,
+        prog: &Program<'_>,
+        tol_p: f64,
+        tol_d: f64,
+    ) -> Option<Option<(usize, f64)>> {
+        let (rows, cones) = (prog.rows, prog.cones);
+        let (me, ml) = (cones.eq, cones.nonneg);
+        let mut leaving: Option<(usize, f64)> = None;
+        let mut r0 = ml;
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            for r in r0..r0 + dim {
+                self.ds[r] = rows.b[me + r] - self.gdz[r];
+            }
+            let s = &self.ds[r0..r0 + dim];
+            if self.cone_on[c] {
+                let nu = self.cone_nu[c] - dot(&self.w[r0..r0 + dim], s) / POLISH_DELTA;
+                if nu < -tol_d && leaving.is_none_or(|(_, v)| nu < v) {
+                    leaving = Some((c, nu));
+                }
+            } else if s[0] - tail_norm(s) < -tol_p {
+                self.cone_s[r0..r0 + dim].copy_from_slice(&self.ds[r0..r0 + dim]);
+                if !self.linearize_cone(c, r0, dim, Some(0.0)) {
+                    return None;
+                }
+                self.cones_changed.push(c);
+            }
+            r0 += dim;
+        }
+        Some(leaving)
+    }
+
+    /// Leaves held cone `c` out of the polish from the next round on.
+    fn leave_cone(&mut self, prog: &Program<'_>, c: usize) {
+        let socs = &prog.cones.socs;
+        let r0 = prog.cones.nonneg + socs[..c].iter().sum::<usize>();
+        self.cone_off(c, r0, socs[c]);
+        self.cones_changed.push(c);
+    }
+
+    /// After a polish solve that changes no row or cone (its point refined, in `gdz`; the slacks
+    /// `s = b_c − G_c z` in `ds` from [`Ipm::cone_changes`]): each held cone whose slack is off the
+    /// boundary or whose linearization point moved is linearized anew at the slack (a Newton step
+    /// on the boundary: the tangent plane and the curvature at the new point, the multiplier
+    /// `ν = ν₀ − n̂ᵀs/δ` carried over), into `cones_changed`. False when a cone cannot be
+    /// linearized.
+    fn relinearize_cones(&mut self, prog: &Program<'_>, tol_p: f64, tol_d: f64) -> bool {
+        let cones = prog.cones;
+        let mut r0 = cones.nonneg;
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            if self.cone_on[c] {
+                let s = &self.ds[r0..r0 + dim];
+                let margin = s[0] - tail_norm(s);
+                let nu = self.cone_nu[c] - dot(&self.w[r0..r0 + dim], s) / POLISH_DELTA;
+                let moved = (s.iter().zip(&self.cone_s[r0..r0 + dim]))
+                    .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+                let radius = std::f64::consts::SQRT_2 * self.cone_s[r0];
+                if margin.abs() > 0.1 * tol_p || nu.max(0.0) * moved / radius > 0.1 * tol_d {
+                    self.cone_s[r0..r0 + dim].copy_from_slice(&self.ds[r0..r0 + dim]);
+                    if !self.linearize_cone(c, r0, dim, Some(nu)) {
+                        return false;
+                    }
+                    self.cones_changed.push(c);
+                }
+            }
+            r0 += dim;
+        }
+        true
     }
 
     /// Refines the polishing system's solution on the exact system until its residual is below
@@ -1508,10 +1757,13 @@ impl Ipm {
             for (r, &b) in r2.iter_mut().zip(&rows.b) {
                 *r = b - *r;
             }
+            // A held cone's relation to the point holds by construction: zero there.
+            let ml = cones.nonneg;
             let b = &rows.b[me..];
-            for (((r, &w), &g), &b) in self.b3.iter_mut().zip(&self.w).zip(&self.gdz).zip(b) {
+            for (((r, &w), &g), &b) in self.b3[..ml].iter_mut().zip(&self.w).zip(&self.gdz).zip(b) {
                 *r = if w > 0.0 { b - g } else { 0.0 };
             }
+            self.b3[ml..].iter_mut().for_each(|r| *r = 0.0);
             let err = self.residual_norm();
             if err <= target || err > previous / REFINE_RATIO {
                 break;
@@ -1585,7 +1837,7 @@ impl Ipm {
                 w[i] = (y[i] / yj - s[i] / sj) / (2.0 * gamma);
             }
             let eta = (yj / sj).sqrt();
-            self.soc[c].eta = eta;
+            self.soc[c] = SocScale::nt(eta);
             let (w, s) = (&self.w[r0..r0 + dim], &self.s[r0..r0 + dim]);
             soc_w(eta, w, s, &mut self.lam[r0..r0 + dim], false);
             r0 += dim;
@@ -1635,17 +1887,22 @@ impl Ipm {
         let mut r0 = ml;
         let mut e0 = 0;
         for (c, &dim) in cones.socs.iter().enumerate() {
-            let eta2 = self.soc[c].eta * self.soc[c].eta;
+            let SocScale {
+                uu, jj, tangent, ..
+            } = self.soc[c];
             let e1 = e0 + rows.ptr[me + r0 + dim] - rows.ptr[me + r0];
-            if eta2 == 0.0 || (PARTIAL && self.pair_last[ml + c] < s0) {
+            if (uu == 0.0 && jj == 0.0) || (PARTIAL && self.pair_last[ml + c] < s0) {
                 (r0, e0) = (r0 + dim, e1);
                 continue;
             }
-            // Clique matrix η² (2 uuᵀ − G_cᵀ J G_c), u = G_cᵀ w̄.
+            // Clique matrix G_cᵀ M G_c = uu · uuᵀ − jj · G_cᵀ J G_c, u = G_cᵀ w̄ (and in a
+            // polish + jj (u u₂ᵀ + u₂ uᵀ), u₂ = G_cᵀ J w̄).
             let (c0, c1) = (self.clique_ptr[c], self.clique_ptr[c + 1]);
             let nc = c1 - c0;
             let u = &mut self.u[..nc];
             u.iter_mut().for_each(|v| *v = 0.0);
+            let u2 = &mut self.u2[..nc];
+            u2.iter_mut().for_each(|v| *v = 0.0);
             let dense = &mut self.dense[..nc * nc];
             dense.iter_mut().for_each(|v| *v = 0.0);
             let mut e = e0;
@@ -1656,6 +1913,7 @@ impl Ipm {
                 let posr = &self.clique_pos[e..e + vals.len()];
                 for (&pa, &va) in posr.iter().zip(vals) {
                     u[pa] += wi * va;
+                    u2[pa] -= ji * wi * va;
                     for (&pb, &vb) in posr.iter().zip(vals) {
                         if pb <= pa {
                             dense[pa * nc + pb] += ji * va * vb;
@@ -1666,10 +1924,21 @@ impl Ipm {
             }
             let mut pos = pairs[pair_ptr[ml + c]..pair_ptr[ml + c + 1]].iter();
             for a in 0..nc {
-                let (ua, row) = (2.0 * u[a], &dense[a * nc..=a * nc + a]);
+                let (ua, row) = (uu * u[a], &dense[a * nc..=a * nc + a]);
+                if tangent {
+                    let (ja, j2a) = (jj * u[a], jj * u2[a]);
+                    for (((&ub, &u2b), &g), &p) in
+                        u[..=a].iter().zip(&u2[..=a]).zip(row).zip(&mut pos)
+                    {
+                        if keep(p) {
+                            val[p] += ua * ub + jj * g + ja * u2b + j2a * ub;
+                        }
+                    }
+                    continue;
+                }
                 for ((&ub, &g), &p) in u[..=a].iter().zip(row).zip(&mut pos) {
                     if keep(p) {
-                        val[p] += eta2 * (ua * ub + g);
+                        val[p] += ua * ub + jj * g;
                     }
                 }
             }
@@ -1677,13 +1946,17 @@ impl Ipm {
         }
     }
 
-    /// [`Ipm::factor_kkt`] after the weights of the nonnegative rows in `changed` changed, and
-    /// nothing else since the last factorization: only the factor's rows from the first one those
-    /// rows touch are recomputed (the result is the same as a whole factorization's).
+    /// [`Ipm::factor_kkt`] after the weights of the nonnegative rows in `changed` and the blocks of
+    /// the cones in `cones_changed` changed, and nothing else since the last factorization: only
+    /// the factor's rows from the first one those rows and cones touch are recomputed (the result
+    /// is the same as a whole factorization's).
     fn refactor_rows(&mut self, rows: &Rows, cones: &Cones) -> bool {
         let me = cones.eq;
+        let cliques = (self.cones_changed.iter())
+            .flat_map(|&c| &self.clique[self.clique_ptr[c]..self.clique_ptr[c + 1]]);
         let from = (self.changed.iter())
             .flat_map(|&r| rows.row(me + r).0)
+            .chain(cliques)
             .map(|&j| self.env.iperm[j])
             .min();
         let Some(from) = from else {
@@ -1710,21 +1983,38 @@ impl Ipm {
         for (c, &dim) in cones.socs.iter().enumerate() {
             let w = &self.w[r0..r0 + dim];
             let (xs, os) = (&x[r0..r0 + dim], &mut out[r0..r0 + dim]);
-            let eta = self.soc[c].eta;
+            let SocScale {
+                eta,
+                uu,
+                jj,
+                tangent,
+            } = self.soc[c];
             match mode {
                 Scale::Inv => soc_w(eta, w, xs, os, true),
-                Scale::W2 | Scale::Inv2 => {
-                    // W² = η²(2wwᵀ − J), W⁻² = η⁻²(2JwwᵀJ − J).
-                    let (e2, sg) = if mode == Scale::W2 {
-                        (eta * eta, 1.0)
-                    } else {
-                        (1.0 / (eta * eta), -1.0)
-                    };
-                    let wx: f64 = w[0] * xs[0]
-                        + sg * w[1..].iter().zip(&xs[1..]).map(|(a, b)| a * b).sum::<f64>();
+                Scale::W2 => {
+                    // M = uu · wwᵀ − jj · J (W² = η²(2wwᵀ − J) in the interior point), in a
+                    // polish + jj (w mᵀ + m wᵀ), m = J w.
+                    let wx = dot(w, xs);
+                    let (mut a, mut b) = (uu * wx, 0.0);
+                    if tangent {
+                        let mx = w[0] * xs[0]
+                            - w[1..].iter().zip(&xs[1..]).map(|(p, q)| p * q).sum::<f64>();
+                        a += jj * mx;
+                        b = jj * wx;
+                    }
+                    os[0] = a * w[0] + b * w[0] - jj * xs[0];
+                    for i in 1..dim {
+                        os[i] = a * w[i] - b * w[i] + jj * xs[i];
+                    }
+                }
+                Scale::Inv2 => {
+                    // W⁻² = η⁻²(2JwwᵀJ − J).
+                    let e2 = 1.0 / (eta * eta);
+                    let wx: f64 =
+                        w[0] * xs[0] - w[1..].iter().zip(&xs[1..]).map(|(a, b)| a * b).sum::<f64>();
                     os[0] = e2 * (2.0 * w[0] * wx - xs[0]);
                     for i in 1..dim {
-                        os[i] = e2 * (2.0 * sg * w[i] * wx + xs[i]);
+                        os[i] = e2 * (-2.0 * w[i] * wx + xs[i]);
                     }
                 }
             }
@@ -2160,7 +2450,7 @@ mod tests {
                         ipm.w[r] = base(r);
                     }
                     ipm.identity_soc_scaling(&cones);
-                    ipm.soc[0].eta = eta;
+                    ipm.soc[0] = SocScale::nt(eta);
                     assert!(ipm.factor_kkt(&rows, &cones));
                     let changed = [first, second];
                     for &r in &changed {
@@ -2185,6 +2475,43 @@ mod tests {
             }
         }
         assert_eq!(checked, 4 * ml);
+        // A cone held in a polish (its linearization and curvature, `tangent`) changed alone.
+        let dim = cones.socs[0];
+        for jj in [0.0, 0.3, 40.0] {
+            for r in 0..ml {
+                ipm.w[r] = if r % 3 == 0 { 1e4 } else { 0.0 };
+            }
+            ipm.identity_soc_scaling(&cones);
+            ipm.soc[0] = SocScale::nt(1.3);
+            assert!(ipm.factor_kkt(&rows, &cones));
+            let n0 = std::f64::consts::FRAC_1_SQRT_2;
+            ipm.w[ml] = n0;
+            for i in 1..dim {
+                ipm.w[ml + i] = -n0 * if i == 1 { 1.0 } else { 0.0 };
+            }
+            ipm.soc[0] = SocScale {
+                eta: 0.0,
+                uu: 1.0 / POLISH_DELTA,
+                jj,
+                tangent: true,
+            };
+            ipm.changed.clear();
+            ipm.cones_changed.clear();
+            ipm.cones_changed.push(0);
+            assert!(ipm.refactor_rows(&rows, &cones));
+            let (val, d) = (ipm.env.val.clone(), ipm.env.d.clone());
+            ipm.cones_changed.clear();
+            assert!(ipm.factor_kkt(&rows, &cones));
+            assert!(
+                val.iter()
+                    .zip(&ipm.env.val)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+                    && d.iter()
+                        .zip(&ipm.env.d)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "cone, jj {jj}"
+            );
+        }
     }
 
     /// The step to the cone's boundary.
