@@ -77,8 +77,8 @@ const DEFECT_REJECT: f64 = 0.5;
 /// stages' inputs move only the terminal state), which an unpolished interior-point solution
 /// approaches only as its complementarity vanishes, so solutions within the solver's tolerances
 /// can differ in the inputs by more than `scp_tolerance` while the plan's worth does not change (the
-/// structured solver's polish removes most of that, not all: programs with an active cone, and
-/// solves handed to Clarabel, are not polished); a step that still improves the plan changes it by
+/// structured solver's polish removes most of that, not all: a polish that fails, and solves handed
+/// to Clarabel, leave the interior point's solution); a step that still improves the plan changes it by
 /// far more.
 const LINEAR_SETTLE: f64 = 1e-6;
 

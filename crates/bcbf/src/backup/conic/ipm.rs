@@ -413,6 +413,12 @@ impl Envelope {
     }
 }
 
+/// Whether `t < ‖x‖₂`, without the square root.
+#[inline]
+fn below_norm(t: f64, x: &[f64]) -> bool {
+    t < 0.0 || t * t < dot(x, x)
+}
+
 /// `aᵀb` for slices of one length.
 #[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -676,6 +682,11 @@ const POLISH_STEPS: usize = 10;
 const POLISH_ROUNDS: usize = 10;
 /// The most relinearizations of the active cones in one polish (Newton steps on their boundary).
 const POLISH_NEWTON: usize = 12;
+/// The most rounds of a hot start's polish while it holds a cone. Such hot starts are mostly an
+/// SCP's next iteration of a nonlinear plant, whose active set moves with the linearization:
+/// planar_quadrotor's closed loop took 297 of them to the 10-round limit only to fail, and most of
+/// those that succeeded needed at most 3 rounds.
+const POLISH_ROUNDS_HOT_CONE: usize = 4;
 /// A step's prediction frees an active row when its multiplier's trend over the last step, taken
 /// this far (in steps), crosses zero (a free row joins when its slack's, taken one step, does).
 /// Less than a step because a bound freed wrongly costs more than one kept wrongly (the freed inputs
@@ -1408,7 +1419,7 @@ impl Ipm {
         let mut r0 = ml;
         for (c, &dim) in cones.socs.iter().enumerate() {
             let (s, y) = (&self.s[r0..r0 + dim], &self.y[r0..r0 + dim]);
-            let on = s[0] - tail_norm(s) < y[0];
+            let on = below_norm(s[0] - y[0], &s[1..]);
             self.cone_off(c, r0, dim);
             if on {
                 self.cone_s[r0..r0 + dim].copy_from_slice(&self.s[r0..r0 + dim]);
@@ -1468,9 +1479,15 @@ impl Ipm {
                         }
                     }
                 }
-                // The cones the same way: a violated one joins, and a held one whose multiplier
-                // is the most negative of all leaves instead of a row.
-                match (leaving, self.cone_changes(prog, tol_p, tol_d)) {
+                // A held cone whose multiplier is the most negative of all leaves instead of a
+                // row.
+                let held = self.cone_on.iter().any(|&on| on);
+                let cones_leaving = if held {
+                    self.cone_changes(prog, tol_p, tol_d, false)
+                } else {
+                    Some(None)
+                };
+                match (leaving, cones_leaving) {
                     (_, None) => return false,
                     (Some((_, y)), Some(Some((c, nu)))) if nu < y => self.leave_cone(prog, c),
                     (_, Some(Some((c, _)))) if leaving.is_none() => self.leave_cone(prog, c),
@@ -1484,8 +1501,14 @@ impl Ipm {
                     break;
                 }
                 if refined {
-                    // No row or cone changes: the held cones' linearizations, on the refined
-                    // point.
+                    // No row or cone changes: the cones left out that the point violates join;
+                    // if none does, the held cones' linearizations, on the refined point.
+                    if self.cone_changes(prog, tol_p, tol_d, true).is_none() {
+                        return false;
+                    }
+                    if !self.cones_changed.is_empty() {
+                        break;
+                    }
                     if !self.relinearize_cones(prog, tol_p, tol_d) {
                         return false;
                     }
@@ -1503,7 +1526,13 @@ impl Ipm {
             }
             if !self.changed.is_empty() || (!self.cones_changed.is_empty() && !relinearized) {
                 rounds += 1;
-                if rounds >= POLISH_ROUNDS {
+                // A hot start holding a cone gives up sooner (see [`POLISH_ROUNDS_HOT_CONE`]).
+                let limit = if hot && self.cone_on.iter().any(|&on| on) {
+                    POLISH_ROUNDS_HOT_CONE
+                } else {
+                    POLISH_ROUNDS
+                };
+                if rounds >= limit {
                     return false;
                 }
             } else if self.cones_changed.is_empty() {
@@ -1534,9 +1563,12 @@ impl Ipm {
             *y = y.max(0.0);
         }
         let mut r0 = ml;
-        for &dim in &cones.socs {
-            let y = &mut self.dy[r0..r0 + dim];
-            y[0] = y[0].max(tail_norm(y));
+        for (c, &dim) in cones.socs.iter().enumerate() {
+            // A cone left out has a zero multiplier.
+            if self.cone_on[c] {
+                let y = &mut self.dy[r0..r0 + dim];
+                y[0] = y[0].max(tail_norm(y));
+            }
             r0 += dim;
         }
         self.swap_candidate();
@@ -1664,31 +1696,36 @@ impl Ipm {
         true
     }
 
-    /// The cones' part of a polish round, on its solve (`gdz`): each cone left out that the point
-    /// violates joins (linearized at its slack, `ν = 0`, into `cones_changed`). Returns the held
-    /// cone whose multiplier `ν = ν₀ − n̂ᵀs/δ` (`s = b_c − G_c z`) is the most negative below
-    /// `−tol_d`, if any; `None` when a cone cannot be linearized.
+    /// The cones' part of a polish round, on its solve (`gdz`): with `joins`, each cone left out
+    /// that the point violates joins (linearized at its slack, `ν = 0`, into `cones_changed`), and
+    /// every cone's slack `s = b_c − G_c z` goes to `ds`; without, only the held cones' do. Returns
+    /// the held cone whose multiplier `ν = ν₀ − n̂ᵀs/δ` is the most negative below `−tol_d`, if
+    /// any; `None` when a cone cannot be linearized.
     fn cone_changes(
         &mut self,
         prog: &Program<'_>,
         tol_p: f64,
         tol_d: f64,
+        joins: bool,
     ) -> Option<Option<(usize, f64)>> {
         let (rows, cones) = (prog.rows, prog.cones);
         let (me, ml) = (cones.eq, cones.nonneg);
         let mut leaving: Option<(usize, f64)> = None;
         let mut r0 = ml;
         for (c, &dim) in cones.socs.iter().enumerate() {
-            for r in r0..r0 + dim {
-                self.ds[r] = rows.b[me + r] - self.gdz[r];
+            let on = self.cone_on[c];
+            if on || joins {
+                for r in r0..r0 + dim {
+                    self.ds[r] = rows.b[me + r] - self.gdz[r];
+                }
             }
             let s = &self.ds[r0..r0 + dim];
-            if self.cone_on[c] {
+            if on {
                 let nu = self.cone_nu[c] - dot(&self.w[r0..r0 + dim], s) / POLISH_DELTA;
                 if nu < -tol_d && leaving.is_none_or(|(_, v)| nu < v) {
                     leaving = Some((c, nu));
                 }
-            } else if s[0] - tail_norm(s) < -tol_p {
+            } else if joins && below_norm(s[0] + tol_p, &s[1..]) {
                 self.cone_s[r0..r0 + dim].copy_from_slice(&self.ds[r0..r0 + dim]);
                 if !self.linearize_cone(c, r0, dim, Some(0.0)) {
                     return None;
