@@ -39,14 +39,16 @@
 //! `ν/‖s̃‖ · Π(−J)Π` (`ν` its multiplier along the unit normal `n̂`, `Π` the projection on the
 //! tangent plane) in the cone's block of the reduced matrix, and the multiplier of the last
 //! linearization carried over (so the penalty's error `δ(ν − ν₀)` vanishes as the steps
-//! converge). When no row changes, each held cone whose slack is off the boundary or whose
-//! linearization point moved is linearized anew at the slack: Newton's method on the boundary, at
-//! most 12 steps, refactoring from the cone's first row. Cones join and leave like rows (violated,
-//! or `ν < 0`). Without this, every program with an active cone (the MPC's terminal and per-stage
-//! balls, 54 % of double_integrator_3d's subproblems) kept the interior point's solution, up to
-//! 2e-2 from Clarabel's; held, 796 of its 800 are polished, all within 1e-6 of the exact optimum
-//! where one is found, and the run's filter steps take a third fewer instructions (the hot starts
-//! hold too).
+//! converge). A held cone whose `ν` is the most negative multiplier leaves instead of a row; once
+//! no row or cone changes on the refined point, a violated cone joins, and otherwise each held
+//! cone whose slack is off the boundary or whose linearization point moved is linearized anew at
+//! the slack: Newton's method on the boundary, at most 12 steps, each refactoring from the cone's
+//! first row. A hot start that holds a cone gives up after 4 rounds (an SCP's next iteration,
+//! whose active set moves with the linearization). Without this, every program with an active
+//! cone (the MPC's terminal and per-stage balls, 54 % of double_integrator_3d's subproblems) kept
+//! the interior point's solution, up to 2e-2 from Clarabel's; held, 796 of its 800 are polished,
+//! all within 1e-6 of the exact optimum where one is found, and the run's filter steps take a
+//! third fewer instructions (the hot starts hold too).
 //!
 //! A warm-started solve first tries the polish from the previous solution's active rows, before
 //! any iteration: the MPC's successive programs mostly keep their active set, so that one polish
