@@ -779,7 +779,8 @@ fn clarabel_reference(tol: f64) -> DefaultSettings<f64> {
 ///   such programs are at most 1 % (measured 2 of 599 paper programs, 3 of 1,425 in
 ///   three_obstacles, 3 of double_integrator_3d's, at bounds with multipliers near zero); where it
 ///   stops at `AlmostSolved` they are counted and printed (176 of double_integrator_3d's 800, whose
-///   per-stage cones it does not take to 1e-14).
+///   per-stage cones it does not take to 1e-14). On the paper's subproblems with Clarabel at
+///   1e-16 (its floor: it stops at `AlmostSolved`), all 599 are within 1e-6 (measured 7.6e-8).
 /// - The solutions the polish did not take (the interior point's) are printed, not asserted, and
 ///   are asserted to stay rare (measured none in the paper's and three_obstacles' loops, 1, 2 and
 ///   4 in the others).
@@ -857,6 +858,26 @@ fn mpc_solutions_agree_with_clarabel_at_its_closest() {
             "{file}: {} of {solved} unpolished",
             unpolished.len()
         );
+        if file == "paper.toml" {
+            // The scenario with Clarabel pushed to its floor (1e-16, where it stops at
+            // `AlmostSolved`): every subproblem within 1e-6, without exception.
+            let mut apart = 0.0_f64;
+            for (k, prog) in programs.iter().enumerate() {
+                let ours = prog
+                    .snapshot()
+                    .solve_ipm(&quiet_settings())
+                    .expect("decided");
+                let theirs = prog.snapshot().solve_clarabel(clarabel_reference(1e-16));
+                assert!(
+                    theirs.is_solved(),
+                    "{file} program {k}: {:?}",
+                    theirs.status
+                );
+                apart = apart.max(distance(&ours.z, &theirs.z));
+            }
+            println!("{file}: against Clarabel at 1e-16, all within {apart:.1e}");
+            assert!(apart <= 1e-6, "{file}: {apart:e}");
+        }
     }
 }
 
