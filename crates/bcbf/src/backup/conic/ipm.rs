@@ -2497,17 +2497,11 @@ mod tests {
                     }
                     ipm.changed.clear();
                     ipm.changed.extend(changed);
-                    assert!(ipm.refactor_rows(&rows, &cones));
-                    let (val, d) = (ipm.env.val.clone(), ipm.env.d.clone());
-                    assert!(ipm.factor_kkt(&rows, &cones));
-                    assert!(
-                        val.iter()
-                            .zip(&ipm.env.val)
-                            .all(|(a, b)| a.to_bits() == b.to_bits())
-                            && d.iter()
-                                .zip(&ipm.env.d)
-                                .all(|(a, b)| a.to_bits() == b.to_bits()),
-                        "rows {changed:?}, eta {eta}"
+                    partial_is_whole(
+                        &mut ipm,
+                        &rows,
+                        &cones,
+                        &format!("rows {changed:?}, eta {eta}"),
                     );
                     checked += 1;
                 }
@@ -2537,20 +2531,20 @@ mod tests {
             ipm.changed.clear();
             ipm.cones_changed.clear();
             ipm.cones_changed.push(0);
-            assert!(ipm.refactor_rows(&rows, &cones));
-            let (val, d) = (ipm.env.val.clone(), ipm.env.d.clone());
-            ipm.cones_changed.clear();
-            assert!(ipm.factor_kkt(&rows, &cones));
-            assert!(
-                val.iter()
-                    .zip(&ipm.env.val)
-                    .all(|(a, b)| a.to_bits() == b.to_bits())
-                    && d.iter()
-                        .zip(&ipm.env.d)
-                        .all(|(a, b)| a.to_bits() == b.to_bits()),
-                "cone, jj {jj}"
-            );
+            partial_is_whole(&mut ipm, &rows, &cones, &format!("cone, jj {jj}"));
         }
+    }
+
+    /// Refactors from the changes in `ipm.changed` and `ipm.cones_changed`, then factors whole, and
+    /// asserts both give the same factor to the bit.
+    fn partial_is_whole(ipm: &mut Ipm, rows: &Rows, cones: &Cones, what: &str) {
+        assert!(ipm.refactor_rows(rows, cones));
+        let (val, d) = (ipm.env.val.clone(), ipm.env.d.clone());
+        ipm.changed.clear();
+        ipm.cones_changed.clear();
+        assert!(ipm.factor_kkt(rows, cones));
+        let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        assert!(same(&val, &ipm.env.val) && same(&d, &ipm.env.d), "{what}");
     }
 
     /// The step to the cone's boundary.
