@@ -1454,7 +1454,7 @@ impl Ipm {
             // they while a cone is held (its linearization is tested on the refined point).
             let zero = self.polish_start(prog, target);
             let mut relinearized = false;
-            let mut refined = !hot || self.cone_on.iter().any(|&on| on);
+            let mut refined = !hot || self.any_cone_held();
             if refined {
                 self.polish_refine(prog, target, zero);
             }
@@ -1483,7 +1483,7 @@ impl Ipm {
                 }
                 // A held cone whose multiplier is the most negative of all leaves instead of a
                 // row.
-                let held = self.cone_on.iter().any(|&on| on);
+                let held = self.any_cone_held();
                 let cones_leaving = if held {
                     self.cone_changes(prog, tol_p, tol_d, false)
                 } else {
@@ -1529,7 +1529,7 @@ impl Ipm {
             if !self.changed.is_empty() || (!self.cones_changed.is_empty() && !relinearized) {
                 rounds += 1;
                 // A hot start holding a cone gives up sooner (see [`POLISH_ROUNDS_HOT_CONE`]).
-                let limit = if hot && self.cone_on.iter().any(|&on| on) {
+                let limit = if hot && self.any_cone_held() {
                     POLISH_ROUNDS_HOT_CONE
                 } else {
                     POLISH_ROUNDS
@@ -1619,7 +1619,7 @@ impl Ipm {
         }
         // A held cone: `y_c = ν n̂ + M (G_c z − (b_c − s̃))`, its carried-over `ν n̂` moved to the
         // right-hand side.
-        let held = self.cone_on.iter().any(|&on| on);
+        let held = self.any_cone_held();
         let mut r0 = ml;
         for (c, &dim) in cones.socs.iter().enumerate() {
             for r in r0..r0 + dim {
@@ -1646,6 +1646,17 @@ impl Ipm {
             }
         }
         err
+    }
+
+    /// Whether the polish holds any cone.
+    fn any_cone_held(&self) -> bool {
+        self.cone_on.iter().any(|&on| on)
+    }
+
+    /// The multiplier `ν = ν₀ − n̂ᵀs/δ` of held cone `c` (rows `r0..r0 + dim`) along its normal, for
+    /// the slack `s` in `ds`.
+    fn held_multiplier(&self, c: usize, r0: usize, dim: usize) -> f64 {
+        self.cone_nu[c] - dot(&self.w[r0..r0 + dim], &self.ds[r0..r0 + dim]) / POLISH_DELTA
     }
 
     /// Leaves cone `c` (rows `r0..r0 + dim`) out of the polish: its block of the reduced matrix
@@ -1723,7 +1734,7 @@ impl Ipm {
             }
             let s = &self.ds[r0..r0 + dim];
             if on {
-                let nu = self.cone_nu[c] - dot(&self.w[r0..r0 + dim], s) / POLISH_DELTA;
+                let nu = self.held_multiplier(c, r0, dim);
                 if nu < -tol_d && leaving.is_none_or(|(_, v)| nu < v) {
                     leaving = Some((c, nu));
                 }
@@ -1760,7 +1771,7 @@ impl Ipm {
             if self.cone_on[c] {
                 let s = &self.ds[r0..r0 + dim];
                 let margin = s[0] - tail_norm(s);
-                let nu = self.cone_nu[c] - dot(&self.w[r0..r0 + dim], s) / POLISH_DELTA;
+                let nu = self.held_multiplier(c, r0, dim);
                 let moved = (s.iter().zip(&self.cone_s[r0..r0 + dim]))
                     .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
                 let radius = std::f64::consts::SQRT_2 * self.cone_s[r0];
