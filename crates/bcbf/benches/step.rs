@@ -11,7 +11,9 @@
 //!
 //! `paper/step` uses the default conic solver (the structured interior point, `ConicSolver::Ipm`);
 //! `paper/step_clarabel` replays the same steps with Clarabel alone. `nonlinear/unicycle_step`
-//! replays `scenarios/unicycle.toml` (the kinematic unicycle, RK4 with dual-number Jacobians).
+//! replays `scenarios/unicycle.toml` (the kinematic unicycle, RK4 with dual-number Jacobians);
+//! `nonlinear/unicycle_step_expression` replays the same steps with the unicycle written as an
+//! expression model.
 //!
 //! Run with `cargo bench -p bcbf --bench step`; see BENCHMARKS.md for the figures.
 
@@ -274,35 +276,61 @@ fn feedback(c: &mut Criterion) {
     });
 }
 
-/// The whole closed loop of `scenarios/unicycle.toml` (600 steps), replayed as the paper's is.
+/// The kinematic unicycle written as an expression model (`kind = "expression"`,
+/// docs/models.md), for `nonlinear/unicycle_step_expression`.
+const UNICYCLE_EXPRESSION: &str = r#"[model]
+kind = "expression"
+states = ["px", "py", "theta"]
+inputs = ["v", "omega"]
+position = ["px", "py"]
+f = ["0", "0", "0"]
+g = [["cos(theta)", "0"], ["sin(theta)", "0"], ["0", "1"]]
+brake = ["0", "0"]
+"#;
+
+/// The whole closed loop of `scenarios/unicycle.toml` (600 steps), replayed as the paper's is,
+/// with the built-in model (`nonlinear/unicycle_step`) and with the same model written as
+/// expressions (`nonlinear/unicycle_step_expression`), on the same recorded steps.
 fn nonlinear(c: &mut Criterion) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenarios/unicycle.toml");
     let text = std::fs::read_to_string(path).expect("the shipped unicycle scenario");
     let scenario = Scenario::from_toml::<&str>(&text, path, &[]).expect("a valid scenario");
-    let plant = scenario.plant.as_ref();
-    let filter = || scenario.filter().expect("a valid filter");
-    let run = scenario.simulate(&mut filter()).expect("the run completes");
-    let m = plant.input_dim();
-    c.bench_function("nonlinear/unicycle_step", |b| {
-        b.iter_custom(|iters| {
-            let mut f = filter();
-            let mut u = vec![0.0; m];
-            let mut total = Duration::ZERO;
-            let mut i = 0;
-            for _ in 0..iters {
-                if i == run.steps.len() {
-                    f = filter();
-                    i = 0;
+    let run = scenario
+        .simulate(&mut scenario.filter().expect("a valid filter"))
+        .expect("the run completes");
+    let start = text.find("[model]").expect("a [model] table");
+    let end = start + 1 + text[start + 1..].find("\n[").expect("a table after [model]");
+    let expression_text = format!("{}{UNICYCLE_EXPRESSION}\n{}", &text[..start], &text[end..]);
+    let expression = Scenario::from_toml::<&str>(&expression_text, path, &[])
+        .expect("a valid expression scenario");
+    for (name, scenario) in [
+        ("nonlinear/unicycle_step", &scenario),
+        ("nonlinear/unicycle_step_expression", &expression),
+    ] {
+        let plant = scenario.plant.as_ref();
+        let filter = || scenario.filter().expect("a valid filter");
+        let m = plant.input_dim();
+        c.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let mut f = filter();
+                let mut u = vec![0.0; m];
+                let mut total = Duration::ZERO;
+                let mut i = 0;
+                for _ in 0..iters {
+                    if i == run.steps.len() {
+                        f = filter();
+                        i = 0;
+                    }
+                    let s = &run.steps[i];
+                    let start = Instant::now();
+                    black_box(f.step(plant, s.t, &s.x, &s.u_ref, &mut u));
+                    total += start.elapsed();
+                    i += 1;
                 }
-                let s = &run.steps[i];
-                let start = Instant::now();
-                black_box(f.step(plant, s.t, &s.x, &s.u_ref, &mut u));
-                total += start.elapsed();
-                i += 1;
-            }
-            total
-        })
-    });
+                total
+            })
+        });
+    }
 }
 
 criterion_group! {

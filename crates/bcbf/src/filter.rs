@@ -340,6 +340,12 @@ pub enum FilterError {
         /// The plant's state names.
         states: String,
     },
+    /// The task has an Always part but the plant has no braking policy for the safety backup.
+    #[error("the task has an Always part, so the model `{plant}` needs a braking policy for its safety backup (docs/models.md)")]
+    NoBrakingPolicy {
+        /// The plant's name.
+        plant: String,
+    },
     /// An Eventually part violates `a − t₀ ≤ T ≤ b − t₀`.
     #[error("part {part} (task.{index}) F[{a}, {b}]: the backup horizon controller.horizon = {horizon} must satisfy a − t₀ ≤ T ≤ b − t₀, here [{lo}, {hi}] with t₀ = max(a − lead, 0) = {t0} (docs/method.md, the contractive horizon); change controller.horizon or the part's lead")]
     Inconsistent {
@@ -445,7 +451,12 @@ impl SafetyFilter {
                 states: plant.state_names().join(", "),
             });
         }
-        validate_feedback_parts(plant, &task, &settings, &bounds)?;
+        if plant.braking().is_none() && task.always_indices().next().is_some() {
+            return Err(FilterError::NoBrakingPolicy {
+                plant: plant.name().to_string(),
+            });
+        }
+        validate_feedback_parts(plant, &task, &settings)?;
         let mut mpcs = Vec::new();
         for i in task.eventually_indices() {
             let part = &task.parts()[i];
@@ -733,10 +744,11 @@ impl SafetyFilter {
             return;
         }
         let mut jac = DMatrix::zeros(u.len(), x.len());
-        if self.always.parts().is_empty() {
-            u.copy_from_slice(u_ref);
-        } else {
-            plant.braking_policy(x, &self.bounds.lower, &self.bounds.upper, u, &mut jac);
+        match plant.braking().filter(|_| !self.always.parts().is_empty()) {
+            Some(brake) => {
+                brake.braking_input(x, &self.bounds.lower, &self.bounds.upper, u, &mut jac)
+            }
+            None => u.copy_from_slice(u_ref),
         }
     }
 }

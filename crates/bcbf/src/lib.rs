@@ -14,7 +14,8 @@
 //!       u ∈ U
 //! ```
 //!
-//! The modules follow the method: [`spec`] (predicates, formulas, tasks), [`dynamics`] (plants),
+//! The modules follow the method: [`spec`] (predicates, formulas, tasks), [`dynamics`] (models:
+//! what they are, what they do, their backup policies),
 //! [`barrier`] (`h_G`), [`backup`] (MPC and braking backups), [`sensitivity`] (`S_k`), [`filter`]
 //! (the QP and the per-step controller), [`qp`] (the filter QP's dense active-set solver), [`fallback`] (what happens when a problem is infeasible),
 //! [`sim`] (the closed loop), [`monitor`] (independent verification), [`scenario`] (TOML files)
@@ -41,6 +42,47 @@
 //! assert!(verdict.satisfied);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
+//!
+//! # Your own robot
+//!
+//! A model is a vector field written once, generic over the scalar, behind the [`Rk4`] adapter
+//! (which gives its discretization and exact Jacobians), with names for its states and inputs, and
+//! a braking policy for the safety backup where the task has an Always part. Here a unicycle whose
+//! speed and turn rate are states (`crates/bcbf/examples/custom_robot.rs` is the whole program):
+//!
+//! ```
+//! use bcbf::dynamics::{braking_law, DualNum, Model, Rk4, StateSpace, VectorField};
+//! use bcbf::{filter::SafetyFilter, settings::{InputBounds, Settings}};
+//!
+//! struct Rover;
+//! impl VectorField for Rover {
+//!     fn state_dim(&self) -> usize { 5 } // px, py, theta, v, omega
+//!     fn input_dim(&self) -> usize { 2 } // a, alpha
+//!     fn eval<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], out: &mut [D]) {
+//!         out[0] = x[3] * x[2].cos();
+//!         out[1] = x[3] * x[2].sin();
+//!         out[2] = x[4];
+//!         out[3] = u[0];
+//!         out[4] = u[1];
+//!     }
+//! }
+//!
+//! let space = StateSpace::new(&["px", "py", "theta", "v", "omega"], &["a", "alpha"])?
+//!     .with_position(&["px", "py"])?;
+//! let plant = Model::new("rover", space, Rk4::new(Rover, 1)?)?
+//!     .with_braking(braking_law(|x, u| { u[0] = x[3] * -2.0; u[1] = x[4] * -4.0; }));
+//! let task = bcbf::lang::parse_task(
+//!     "G[0, 6] (norm(p - [5, 2])^2 >= 1.5^2) & F[0.2, 3] (norm(p - [2, 4])^2 <= 1)",
+//!     &bcbf::scenario::model_variables(&plant),
+//! )?;
+//! let bounds = InputBounds { lower: vec![-4.0, -6.0], upper: vec![4.0, 6.0] };
+//! let mut filter = SafetyFilter::new(&plant, task, Settings::defaults(2), bounds)?;
+//! let mut u = [0.0; 2];
+//! filter.step(&plant, 0.0, &[0.0; 5], &[1.0, 0.0], &mut u); // one control step: u is filtered
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! [`Rk4`]: dynamics::Rk4
 #![deny(missing_docs)]
 
 pub mod backup;

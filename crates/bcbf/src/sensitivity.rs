@@ -3,7 +3,7 @@
 //! `S_k = ∂x_k/∂x₀` with `S₀ = I`. For an open-loop plan the inputs are held fixed and
 //! `S_{k+1} = A_k S_k` with `A_k = ∂F_Δ/∂x (x_k, π_k)`; for a feedback policy `π(x)` the closed-loop
 //! Jacobian is used, `S_{k+1} = (A_k + B_k ∂π/∂x(x_k)) S_k` (the discrete variational equation).
-//! The Jacobians come from [`Plant::step_jacobians`], exact.
+//! The Jacobians come from [`Dynamics::step_jacobians`](crate::dynamics::Dynamics::step_jacobians), exact.
 
 use crate::dynamics::Plant;
 use nalgebra::DMatrix;
@@ -142,7 +142,7 @@ pub fn rollout_closed_loop<P, F>(
 /// [`rollout_closed_loop`] that also writes the closed-loop stage sensitivities
 /// `D_k = ∂x_k/∂Δ` (row-major, `(K + 1) · n`) of the rollout `x_{k+1} = F_Δ(x_k, π(x_k))` whose `K`
 /// stages all last `Δ`: `D_0 = 0`, `D_{k+1} = (A_k + B_k ∂π/∂x(x_k)) D_k + ∂F_Δ/∂Δ(x_k, π(x_k))`,
-/// with `∂F_Δ/∂Δ` from [`Plant::step_length_derivative`] (exact for every model). The policy must
+/// with `∂F_Δ/∂Δ` from [`Dynamics::step_length_derivative`](crate::dynamics::Dynamics::step_length_derivative) (exact for every model). The policy must
 /// not depend on `Δ`.
 #[allow(clippy::too_many_arguments)]
 pub fn rollout_closed_loop_stage_length<P, F>(

@@ -8,7 +8,7 @@
 //! set up a backup's convex program, and solves the structured solver hands to Clarabel.
 
 use bcbf::backup::conic::handovers_on_this_thread;
-use bcbf::dynamics::{DoubleIntegrator, Plant};
+use bcbf::dynamics::{DoubleIntegrator, Dynamics, Plant};
 use bcbf::filter::{SafetyFilter, StepReport};
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::sim::{Reference, Sinusoid};

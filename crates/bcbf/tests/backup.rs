@@ -5,7 +5,7 @@
 
 use bcbf::backup::{BackupPlan, BrakeBackup, MpcBackup, MpcStatus, Schedule};
 use bcbf::barrier::AlwaysSet;
-use bcbf::dynamics::{DoubleIntegrator, Plant};
+use bcbf::dynamics::{DoubleIntegrator, Dynamics, Plant};
 use bcbf::sensitivity::{rollout_open_loop, stage_length_sensitivity, RolloutWork};
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::spec::{Predicate, Task};

@@ -7,8 +7,8 @@
 
 use bcbf::dynamics::{
     rk4_field_jacobians, rk4_field_jacobians_vec, rk4_field_step, rk4_step, DoubleIntegrator,
-    DualField, DynamicUnicycle, DynamicUnicycleParams, PlanarQuadrotor, PlanarQuadrotorParams,
-    Plant, SingleIntegrator, Unicycle, UnicycleParams,
+    DynamicUnicycle, DynamicUnicycleParams, Dynamics, PlanarQuadrotor, PlanarQuadrotorParams,
+    Plant, Rk4, SingleIntegrator, Unicycle, UnicycleParams, VectorField,
 };
 use nalgebra::DMatrix;
 use proptest::prelude::*;
@@ -32,8 +32,7 @@ struct Case {
 }
 
 fn cases() -> Vec<Case> {
-    let quad = PlanarQuadrotor::default();
-    let hover = quad.hover_thrust();
+    let hover = PlanarQuadrotor::default().hover_thrust();
     vec![
         Case {
             plant: Box::new(SingleIntegrator::new()),
@@ -57,7 +56,7 @@ fn cases() -> Vec<Case> {
             starts: vec![vec![-3.0, 2.0, 1.0, 1.0, -2.0, 0.5]],
         },
         Case {
-            plant: Box::new(Unicycle::default()),
+            plant: Box::new(Unicycle::model(Default::default()).unwrap()),
             lower: vec![-1.5, -2.0],
             upper: vec![1.5, 2.0],
             state_scale: 4.0,
@@ -69,7 +68,7 @@ fn cases() -> Vec<Case> {
             ],
         },
         Case {
-            plant: Box::new(DynamicUnicycle::default()),
+            plant: Box::new(DynamicUnicycle::model(Default::default()).unwrap()),
             lower: vec![-2.0, -2.0],
             upper: vec![2.0, 2.0],
             state_scale: 4.0,
@@ -80,7 +79,7 @@ fn cases() -> Vec<Case> {
             ],
         },
         Case {
-            plant: Box::new(quad),
+            plant: Box::new(PlanarQuadrotor::model(Default::default()).unwrap()),
             lower: vec![0.0; 2],
             upper: vec![2.0 * hover; 2],
             state_scale: 1.0,
@@ -157,8 +156,14 @@ fn policy_in(
     let mut u = vec![0.0; p.input_dim()];
     let mut jac = DMatrix::from_element(p.input_dim(), p.state_dim(), 9.0);
     match policy {
-        Policy::Brake => p.braking_policy(x, lower, upper, &mut u, &mut jac),
-        Policy::Goal => assert!(p.goal_policy(x, goal, lower, upper, &mut u, &mut jac)),
+        Policy::Brake => p
+            .braking()
+            .unwrap()
+            .braking_input(x, lower, upper, &mut u, &mut jac),
+        Policy::Goal => p
+            .goal()
+            .unwrap()
+            .goal_input(x, goal, lower, upper, &mut u, &mut jac),
     }
     (u, jac)
 }
@@ -379,7 +384,7 @@ proptest! {
 }
 
 /// RK4 error after one step of length `dt` with `substeps` substeps, against 4096 substeps.
-fn rk4_error<F: DualField>(field: &F, x: &[f64], u: &[f64], dt: f64, substeps: usize) -> f64 {
+fn rk4_error<F: VectorField>(field: &F, x: &[f64], u: &[f64], dt: f64, substeps: usize) -> f64 {
     let n = x.len();
     let (mut coarse, mut fine) = (vec![0.0; n], vec![0.0; n]);
     rk4_field_step(field, x, u, dt, substeps, &mut coarse);
@@ -395,41 +400,36 @@ fn rk4_error<F: DualField>(field: &F, x: &[f64], u: &[f64], dt: f64, substeps: u
 /// model's `step` is RK4 with its `substeps` parameter.
 #[test]
 fn rk4_converges_at_fourth_order() {
-    fn check<F: DualField + Plant>(model: &F, x: &[f64], u: &[f64], dt: f64, substeps: usize) {
+    fn check<F: VectorField>(field: F, x: &[f64], u: &[f64], dt: f64, substeps: usize) {
+        let model = Rk4::new(field, substeps).unwrap();
+        let name = std::any::type_name::<F>();
         let errors: Vec<f64> = [1, 2, 4, 8]
             .iter()
-            .map(|&s| rk4_error(model, x, u, dt, s))
+            .map(|&s| rk4_error(model.field(), x, u, dt, s))
             .collect();
         for w in errors.windows(2) {
             let ratio = w[0] / w[1];
             assert!(
                 (13.0..19.0).contains(&ratio),
-                "{}: error ratio {ratio} ({errors:?})",
-                model.name()
+                "{name}: error ratio {ratio} ({errors:?})",
             );
         }
         let mut via_step = vec![0.0; x.len()];
         let mut via_rk4 = vec![0.0; x.len()];
         model.step(x, u, dt, &mut via_step);
-        rk4_field_step(model, x, u, dt, substeps, &mut via_rk4);
-        assert_eq!(
-            via_step,
-            via_rk4,
-            "{}: step is RK4 with its substeps",
-            model.name()
-        );
+        rk4_field_step(model.field(), x, u, dt, substeps, &mut via_rk4);
+        assert_eq!(via_step, via_rk4, "{name}: step is RK4 with its substeps");
     }
-    check(&Unicycle::default(), &[0.5, -1.0, 0.3], &[1.5, 2.0], 0.5, 1);
+    check(Unicycle::default(), &[0.5, -1.0, 0.3], &[1.5, 2.0], 0.5, 1);
     check(
-        &DynamicUnicycle::default(),
+        DynamicUnicycle::default(),
         &[0.5, -1.0, 0.3, 1.0],
         &[1.0, 2.0],
         0.5,
         1,
     );
-    let quad = PlanarQuadrotor::default();
     check(
-        &quad,
+        PlanarQuadrotor::default(),
         &[0.0, 1.0, 0.3, 1.0, -0.5, 2.0],
         &[2.3, 2.6],
         0.25,
@@ -440,7 +440,7 @@ fn rk4_converges_at_fourth_order() {
 /// The one-pass vector-dual Jacobians (what the models use) equal the `n + m` scalar-dual passes.
 #[test]
 fn vector_and_scalar_dual_jacobians_agree() {
-    fn check<F: DualField, const NM: usize>(model: &F, x: &[f64], u: &[f64]) {
+    fn check<F: VectorField, const NM: usize>(model: &F, x: &[f64], u: &[f64]) {
         let (n, m) = (x.len(), u.len());
         let (mut a1, mut b1) = (DMatrix::zeros(n, n), DMatrix::zeros(n, m));
         let (mut a2, mut b2) = (DMatrix::zeros(n, n), DMatrix::zeros(n, m));
@@ -579,8 +579,12 @@ fn per_step_path_allocates_nothing() {
         p.input_matrix(&x, &mut b);
         p.vector_field(&x, &u, &mut out);
         p.vector_field_jacobians(&x, &u, &mut a, &mut b);
-        p.braking_policy(&x, &case.lower, &case.upper, &mut ui, &mut jac);
-        p.goal_policy(&x, &goal, &case.lower, &case.upper, &mut ui, &mut jac);
+        p.braking()
+            .unwrap()
+            .braking_input(&x, &case.lower, &case.upper, &mut ui, &mut jac);
+        p.goal()
+            .unwrap()
+            .goal_input(&x, &goal, &case.lower, &case.upper, &mut ui, &mut jac);
         let after = ALLOCATIONS.with(Cell::get);
         assert_eq!(
             after,

@@ -10,7 +10,7 @@ use bcbf::backup::{
 };
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{
-    DoubleIntegrator, DynamicUnicycle, PlanarQuadrotor, Plant, SingleIntegrator, Unicycle,
+    DoubleIntegrator, DynamicUnicycle, Model, PlanarQuadrotor, Plant, SingleIntegrator, Unicycle,
 };
 use bcbf::filter::{FilterError, SafetyFilter};
 use bcbf::settings::{InputBounds, Settings};
@@ -31,14 +31,14 @@ fn case(kind: usize) -> Case {
             bounds: InputBounds::symmetric(2, 5.0),
         },
         1 => Case {
-            plant: Box::new(Unicycle::default()),
+            plant: Box::new(Unicycle::model(Default::default()).unwrap()),
             bounds: InputBounds {
                 lower: vec![-1.5, -3.0],
                 upper: vec![1.5, 3.0],
             },
         },
         2 => Case {
-            plant: Box::new(DynamicUnicycle::default()),
+            plant: Box::new(DynamicUnicycle::model(Default::default()).unwrap()),
             bounds: InputBounds {
                 lower: vec![-3.0, -3.0],
                 upper: vec![3.0, 3.0],
@@ -49,7 +49,7 @@ fn case(kind: usize) -> Case {
             bounds: InputBounds::symmetric(2, 2.0),
         },
         _ => Case {
-            plant: Box::new(PlanarQuadrotor::default()),
+            plant: Box::new(PlanarQuadrotor::model(Default::default()).unwrap()),
             bounds: InputBounds {
                 lower: vec![0.0, 0.0],
                 upper: vec![5.0, 5.0],
@@ -96,7 +96,7 @@ fn plan_of(
 }
 
 /// The closed-loop rollout's states (row-major) from `x0` with stage length `dt`, from `step` and
-/// `goal_policy` alone.
+/// the go-to-goal policy alone.
 fn roll(c: &Case, goal: &[f64], x0: &[f64], stages: usize, dt: f64) -> Vec<f64> {
     let plant = c.plant.as_ref();
     let (n, m) = (plant.state_dim(), plant.input_dim());
@@ -104,14 +104,14 @@ fn roll(c: &Case, goal: &[f64], x0: &[f64], stages: usize, dt: f64) -> Vec<f64> 
     let (mut u, mut jac, mut next) = (vec![0.0; m], DMatrix::zeros(m, n), vec![0.0; n]);
     for k in 0..stages {
         let xk = states[k * n..(k + 1) * n].to_vec();
-        assert!(plant.goal_policy(
+        plant.goal().unwrap().goal_input(
             &xk,
             goal,
             &c.bounds.lower,
             &c.bounds.upper,
             &mut u,
-            &mut jac
-        ));
+            &mut jac,
+        );
         plant.step(&xk, &u, dt, &mut next);
         states.extend_from_slice(&next);
     }
@@ -384,7 +384,7 @@ fn bad_feedback_parts_are_rejected_by_name() {
         feedback_parts: parts,
         ..Settings::defaults(2)
     };
-    let check = |parts: Vec<usize>| validate_feedback_parts(&di, &task, &with(parts), &bounds);
+    let check = |parts: Vec<usize>| validate_feedback_parts(&di, &task, &with(parts));
     assert!(check(vec![]).is_ok());
     assert!(check(vec![2, 6]).is_ok());
     assert!(settings_error(check(vec![1])).contains("part 1 is an Always part"));
@@ -412,68 +412,14 @@ fn bad_feedback_parts_are_rejected_by_name() {
     };
     assert_eq!(e.field, "controller.feedback_parts");
 
-    // A model without a go-to-goal policy.
-    struct NoGoal(SingleIntegrator);
-    impl Plant for NoGoal {
-        fn name(&self) -> &str {
-            "no_goal"
-        }
-        fn state_names(&self) -> &[String] {
-            self.0.state_names()
-        }
-        fn input_names(&self) -> &[String] {
-            self.0.input_names()
-        }
-        fn position(&self) -> &[usize] {
-            self.0.position()
-        }
-        fn velocity(&self) -> Option<&[usize]> {
-            None
-        }
-        fn drift(&self, x: &[f64], out: &mut [f64]) {
-            self.0.drift(x, out)
-        }
-        fn input_matrix(&self, x: &[f64], out: &mut DMatrix<f64>) {
-            self.0.input_matrix(x, out)
-        }
-        fn vector_field(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
-            self.0.vector_field(x, u, out)
-        }
-        fn step(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
-            self.0.step(x, u, dt, out)
-        }
-        fn step_jacobians(
-            &self,
-            x: &[f64],
-            u: &[f64],
-            dt: f64,
-            a: &mut DMatrix<f64>,
-            b: &mut DMatrix<f64>,
-        ) {
-            self.0.step_jacobians(x, u, dt, a, b)
-        }
-        fn braking_policy(
-            &self,
-            x: &[f64],
-            lower: &[f64],
-            upper: &[f64],
-            u: &mut [f64],
-            jac: &mut DMatrix<f64>,
-        ) {
-            self.0.braking_policy(x, lower, upper, u, jac)
-        }
-    }
-    let plant = NoGoal(SingleIntegrator::new());
+    // A model without a go-to-goal policy: the single integrator's dynamics and names alone.
+    let si = SingleIntegrator::new();
+    let plant = Model::new("no_goal", si.space().clone(), si).unwrap();
     let task = Task::builder(plant.state_names())
         .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
         .build()
         .unwrap();
-    let message = settings_error(validate_feedback_parts(
-        &plant,
-        &task,
-        &with(vec![1]),
-        &bounds,
-    ));
+    let message = settings_error(validate_feedback_parts(&plant, &task, &with(vec![1])));
     assert!(
         message.contains("the model `no_goal` has no go-to-goal policy"),
         "{message}"

@@ -5,7 +5,7 @@
 
 use bcbf::backup::{BackupKind, BackupPlan, MpcStatus};
 use bcbf::barrier::AlwaysSet;
-use bcbf::dynamics::{DoubleIntegrator, Plant};
+use bcbf::dynamics::{DoubleIntegrator, Dynamics, Plant};
 use bcbf::filter::{FilterQp, QpStatus, RowKind, SafetyFilter, StepReport};
 use bcbf::sensitivity::{rollout_open_loop, RolloutWork};
 use bcbf::settings::{AlwaysRows, InputBounds, Settings};
@@ -355,7 +355,14 @@ fn stage_derivative(
                 let (mut u, mut jac) = (vec![0.0; 2], DMatrix::zeros(2, 4));
                 for s in 0..k {
                     let xs = states[s * 4..(s + 1) * 4].to_vec();
-                    plant.goal_policy(&xs, goal, &bounds.lower, &bounds.upper, &mut u, &mut jac);
+                    plant.goal().unwrap().goal_input(
+                        &xs,
+                        goal,
+                        &bounds.lower,
+                        &bounds.upper,
+                        &mut u,
+                        &mut jac,
+                    );
                     plant.step(&xs, &u, h, &mut states[(s + 1) * 4..(s + 2) * 4]);
                 }
             }

@@ -5,7 +5,7 @@
 
 use bcbf::backup::{MpcBackup, MpcStatus, Schedule};
 use bcbf::barrier::AlwaysSet;
-use bcbf::dynamics::{Plant, Unicycle, UnicycleParams};
+use bcbf::dynamics::{Dynamics, Plant, Unicycle, UnicycleParams};
 use bcbf::sensitivity::{rollout_open_loop, RolloutWork};
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::spec::{Predicate, Task};
@@ -22,7 +22,7 @@ proptest! {
         theta in -3.1..3.1f64,
         t in 0.0..0.8f64,
     ) {
-        let plant = Unicycle::new(UnicycleParams::default());
+        let plant = Unicycle::model(UnicycleParams::default()).unwrap();
         let p = ["px", "py"];
         let task = Task::builder(plant.state_names())
             .always(0.0, 6.0, Predicate::ball_outside(&p, &[5.0, 2.0], 1.5))

@@ -39,6 +39,11 @@ fn unicycle() {
 }
 
 #[test]
+fn custom_robot() {
+    run_scenario("custom_robot.toml");
+}
+
+#[test]
 fn dynamic_unicycle() {
     run_scenario("dynamic_unicycle.toml");
 }
@@ -78,7 +83,9 @@ fn model_kinds_and_their_parameters() {
         ("dynamic_unicycle", "px, py, theta, v", "a, omega"),
         ("planar_quadrotor", "px, pz, theta, vx, vz, omega", "t1, t2"),
     ];
-    assert_eq!(expected.len(), MODEL_KINDS.len());
+    // Every built-in kind, and `expression` (tests/models.rs), which has no defaults to load.
+    assert_eq!(expected.len() + 1, MODEL_KINDS.len());
+    assert_eq!(MODEL_KINDS.last(), Some(&"expression"));
     for (kind, states, inputs) in expected {
         let s = Scenario::from_toml::<&str>(&base(kind, ""), "m.toml", &[]).unwrap();
         assert_eq!(s.plant.name(), kind);

@@ -1,7 +1,7 @@
 //! Properties of the discretized plant and of the sensitivities `S_k = ∂x_k/∂x₀` (docs/method.md):
 //! every exact derivative equals a central finite difference of the map it differentiates.
 
-use bcbf::dynamics::{rk4_step, DoubleIntegrator, Plant};
+use bcbf::dynamics::{rk4_step, DoubleIntegrator, Dynamics, Plant};
 use bcbf::sensitivity::{rollout_closed_loop, rollout_open_loop, RolloutWork};
 use nalgebra::DMatrix;
 use proptest::prelude::*;
@@ -85,7 +85,11 @@ fn braking(
         x0,
         stages,
         dt,
-        |x, u, jac| p.braking_policy(x, &lower, &upper, u, jac),
+        |x, u, jac| {
+            p.braking()
+                .unwrap()
+                .braking_input(x, &lower, &upper, u, jac)
+        },
         &mut states,
         &mut inputs,
         &mut sens,
@@ -274,14 +278,18 @@ fn braking_policy_jacobian_matches_finite_differences() {
     ] {
         let mut u = [0.0; 2];
         let mut jac = DMatrix::from_element(2, 4, 5.0);
-        p.braking_policy(&x, &lower, &upper, &mut u, &mut jac);
+        p.braking()
+            .unwrap()
+            .braking_input(&x, &lower, &upper, &mut u, &mut jac);
         for j in 0..2 {
             assert!(u[j] >= lower[j] && u[j] <= upper[j]);
         }
         let fd = fd_jacobian(&x, 2, |xx| {
             let mut uu = [0.0; 2];
             let mut jj = DMatrix::zeros(2, 4);
-            p.braking_policy(xx, &lower, &upper, &mut uu, &mut jj);
+            p.braking()
+                .unwrap()
+                .braking_input(xx, &lower, &upper, &mut uu, &mut jj);
             uu.to_vec()
         });
         assert!((&jac - &fd).amax() < FD_TOL, "x = {x:?}: {jac} vs {fd}");

@@ -26,6 +26,10 @@ impl BrakeBackup {
     }
 
     /// Rolls the braking policy out from `x` at time `t`.
+    ///
+    /// # Panics
+    /// If the plant has no braking policy ([`SafetyFilter::new`](crate::filter::SafetyFilter::new)
+    /// rejects such a plant for a task with an Always part).
     pub fn compute<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
@@ -33,6 +37,9 @@ impl BrakeBackup {
         t: f64,
         bounds: &InputBounds,
     ) -> &BackupPlan {
+        let brake = plant
+            .braking()
+            .expect("the plant has a braking policy (checked by SafetyFilter::new)");
         let stages = self.plan.stages();
         let dt = self.horizon / stages as f64;
         self.plan.start_time = t;
@@ -43,7 +50,7 @@ impl BrakeBackup {
             x,
             stages,
             dt,
-            |xk, u, jac| plant.braking_policy(xk, &bounds.lower, &bounds.upper, u, jac),
+            |xk, u, jac| brake.braking_input(xk, &bounds.lower, &bounds.upper, u, jac),
             &mut plan.states,
             &mut plan.inputs,
             &mut plan.sensitivities,

@@ -21,7 +21,6 @@ use crate::dynamics::Plant;
 use crate::sensitivity::{rollout_closed_loop_stage_length, RolloutWork};
 use crate::settings::{InputBounds, Settings, SettingsError};
 use crate::spec::{Shape, Side, StateFormula, Task, Temporal};
-use nalgebra::DMatrix;
 
 /// How far below 0 the rollout's terminal `h_ψ` (and its nodes' `h_G`) may be and still count.
 const TOLERANCE: f64 = 1e-6;
@@ -86,7 +85,6 @@ pub fn validate_feedback_parts<P: Plant + ?Sized>(
     plant: &P,
     task: &Task,
     settings: &Settings,
-    bounds: &InputBounds,
 ) -> Result<(), SettingsError> {
     let err = |message: String| SettingsError {
         field: "controller.feedback_parts".into(),
@@ -111,18 +109,11 @@ pub fn validate_feedback_parts<P: Plant + ?Sized>(
         }
         target_centre(plant, &part.formula).map_err(|why| err(format!("part {p}: {why}")))?;
     }
-    if !settings.feedback_parts.is_empty() {
-        let (n, m) = (plant.state_dim(), plant.input_dim());
-        let x = vec![0.0; n];
-        let goal = vec![0.0; plant.position().len()];
-        let mut u = vec![0.0; m];
-        let mut jac = DMatrix::zeros(m, n);
-        if !plant.goal_policy(&x, &goal, &bounds.lower, &bounds.upper, &mut u, &mut jac) {
-            return Err(err(format!(
-                "the model `{}` has no go-to-goal policy, so no part can use a feedback backup (docs/models.md)",
-                plant.name()
-            )));
-        }
+    if !settings.feedback_parts.is_empty() && plant.goal().is_none() {
+        return Err(err(format!(
+            "the model `{}` has no go-to-goal policy, so no part can use a feedback backup (docs/models.md)",
+            plant.name()
+        )));
     }
     Ok(())
 }
@@ -212,15 +203,15 @@ impl FeedbackBackup {
         plan.start_time = t;
         plan.stage_dt = dt;
         let goal = &self.goal;
+        let policy = plant
+            .goal()
+            .expect("the plant has a go-to-goal policy (validated)");
         rollout_closed_loop_stage_length(
             plant,
             x,
             self.stages,
             dt,
-            |xk, u, jac| {
-                let supported = plant.goal_policy(xk, goal, &bounds.lower, &bounds.upper, u, jac);
-                assert!(supported, "the plant has a go-to-goal policy (validated)");
-            },
+            |xk, u, jac| policy.goal_input(xk, goal, &bounds.lower, &bounds.upper, u, jac),
             &mut plan.states,
             &mut plan.inputs,
             &mut plan.sensitivities,

@@ -548,12 +548,8 @@ impl MpcBackup {
             ..
         } = *p;
         let m = bounds.lower.len();
-        if plant.is_linear() {
-            for (k, u) in self.iterate.inputs.iter_mut().enumerate() {
-                let j = k % m;
-                *u = 0.0_f64.clamp(bounds.lower[j], bounds.upper[j]);
-            }
-        } else {
+        let brake = plant.braking().filter(|_| !plant.is_linear());
+        if let Some(brake) = brake {
             // Zero input can be far from any sensible motion (a quadrotor in free fall): start from
             // the braking policy's inputs along its own rollout instead.
             let plan = &mut self.iterate;
@@ -562,12 +558,17 @@ impl MpcBackup {
                 x,
                 plan.stages(),
                 dt,
-                |xk, u, jac| plant.braking_policy(xk, &bounds.lower, &bounds.upper, u, jac),
+                |xk, u, jac| brake.braking_input(xk, &bounds.lower, &bounds.upper, u, jac),
                 &mut plan.states,
                 &mut plan.inputs,
                 &mut plan.sensitivities,
                 &mut self.work,
             );
+        } else {
+            for (k, u) in self.iterate.inputs.iter_mut().enumerate() {
+                let j = k % m;
+                *u = 0.0_f64.clamp(bounds.lower[j], bounds.upper[j]);
+            }
         }
         self.iterate.start_time = t;
         self.iterate.rollout(plant, x, dt, &mut self.work);

@@ -4,7 +4,7 @@
 //! Braking: `u = clamp(−k v)` per axis. Go-to-goal: the saturated PD law
 //! `u = clamp(k_p (goal − p) − k_d v)` per axis, critically damped by default (`k_d = 2 √k_p`).
 
-use super::Plant;
+use super::{BrakingPolicy, Dynamics, GoalPolicy, Plant, StateSpace};
 use nalgebra::DMatrix;
 
 /// Double integrator in `dim` dimensions: state `[p, v]` (`px, py[, pz], vx, vy[, vz]`), input
@@ -12,10 +12,7 @@ use nalgebra::DMatrix;
 #[derive(Debug, Clone)]
 pub struct DoubleIntegrator {
     dim: usize,
-    state_names: Vec<String>,
-    input_names: Vec<String>,
-    position: Vec<usize>,
-    velocity: Vec<usize>,
+    space: StateSpace,
     /// Gain `k` of the braking policy `u = clamp(−k v)` (1/s, default 5).
     pub brake_gain: f64,
     /// Position gain `k_p` of the go-to-goal policy `u = clamp(k_p (goal − p) − k_d v)` (1/s², default
@@ -38,14 +35,17 @@ impl DoubleIntegrator {
             "double integrator dimension must be 1, 2 or 3"
         );
         let axes = &AXES[..dim];
-        let mut state_names: Vec<String> = axes.iter().map(|a| format!("p{a}")).collect();
-        state_names.extend(axes.iter().map(|a| format!("v{a}")));
+        let position: Vec<String> = axes.iter().map(|a| format!("p{a}")).collect();
+        let velocity: Vec<String> = axes.iter().map(|a| format!("v{a}")).collect();
+        let inputs: Vec<String> = axes.iter().map(|a| format!("a{a}")).collect();
+        let states: Vec<&String> = position.iter().chain(&velocity).collect();
+        let space = StateSpace::new(&states, &inputs)
+            .and_then(|s| s.with_position(&position))
+            .and_then(|s| s.with_velocity(&velocity))
+            .expect("the double integrator's names are valid");
         DoubleIntegrator {
             dim,
-            state_names,
-            input_names: axes.iter().map(|a| format!("a{a}")).collect(),
-            position: (0..dim).collect(),
-            velocity: (dim..2 * dim).collect(),
+            space,
             brake_gain: 5.0,
             goal_kp: 4.0,
             goal_kd: 4.0,
@@ -73,19 +73,18 @@ impl Plant for DoubleIntegrator {
             _ => "double_integrator_3d",
         }
     }
-    fn state_names(&self) -> &[String] {
-        &self.state_names
+    fn space(&self) -> &StateSpace {
+        &self.space
     }
-    fn input_names(&self) -> &[String] {
-        &self.input_names
+    fn braking(&self) -> Option<&dyn BrakingPolicy> {
+        Some(self)
     }
-    fn position(&self) -> &[usize] {
-        &self.position
+    fn goal(&self) -> Option<&dyn GoalPolicy> {
+        Some(self)
     }
-    fn velocity(&self) -> Option<&[usize]> {
-        Some(&self.velocity)
-    }
+}
 
+impl Dynamics for DoubleIntegrator {
     fn drift(&self, x: &[f64], out: &mut [f64]) {
         let d = self.dim;
         out[..d].copy_from_slice(&x[d..2 * d]);
@@ -150,7 +149,13 @@ impl Plant for DoubleIntegrator {
         true
     }
 
-    fn goal_policy(
+    fn dims(&self) -> Option<(usize, usize)> {
+        Some((2 * self.dim, self.dim))
+    }
+}
+
+impl GoalPolicy for DoubleIntegrator {
+    fn goal_input(
         &self,
         x: &[f64],
         goal: &[f64],
@@ -158,7 +163,7 @@ impl Plant for DoubleIntegrator {
         upper: &[f64],
         u: &mut [f64],
         jac: &mut DMatrix<f64>,
-    ) -> bool {
+    ) {
         let d = self.dim;
         debug_assert_eq!(goal.len(), d);
         jac.fill(0.0);
@@ -168,10 +173,11 @@ impl Plant for DoubleIntegrator {
             jac[(i, d + i)] = -self.goal_kd;
         }
         super::saturate(lower, upper, u, jac);
-        true
     }
+}
 
-    fn braking_policy(
+impl BrakingPolicy for DoubleIntegrator {
+    fn braking_input(
         &self,
         x: &[f64],
         lower: &[f64],

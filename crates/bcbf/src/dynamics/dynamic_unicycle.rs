@@ -1,8 +1,6 @@
 //! The dynamic unicycle `ṗx = v cos θ`, `ṗy = v sin θ`, `θ̇ = ω`, `v̇ = a`: the forward speed is a
-//! state and the inputs are the forward acceleration and the turn rate. Discretized by RK4
-//! ([`rk4_field_step`](super::rk4_field_step)) with exact
-//! dual-number Jacobians (one vector-dual pass,
-//! [`rk4_field_jacobians_vec`](super::rk4_field_jacobians_vec)).
+//! state and the inputs are the forward acceleration and the turn rate. A [`VectorField`] behind the
+//! public [`Rk4`] adapter (exact dual-number Jacobians); [`DynamicUnicycle::model`] builds the model.
 //!
 //! Braking: `a = clamp(−k_b v)`, `ω = clamp(0)` — a straight-line stop; the speed decays
 //! exponentially (linearly while `a` saturates). Kinks only where `a` saturates.
@@ -18,7 +16,10 @@
 //! `α` jumps between `±π` (at the goal itself `ω` is continuous with a zero derivative).
 
 use super::unicycle::goal_bearing;
-use super::{check_count, check_positive, clamped_policy, saturate, DualField, ParamError, Plant};
+use super::{
+    check_count, check_positive, goal_law, saturate, BrakingPolicy, Model, ParamError, Rk4,
+    StateSpace, VectorField,
+};
 use nalgebra::DMatrix;
 use num_dual::{Dual64, DualNum};
 
@@ -67,45 +68,44 @@ impl DynamicUnicycleParams {
     }
 }
 
-/// Dynamic unicycle: state `px, py` (m), `theta` (rad, from the x axis, counter-clockwise), `v` (m/s,
-/// forward speed); input `a` (m/s², forward acceleration), `omega` (rad/s, turn rate). The speed `v`
-/// is a scalar state, not a velocity vector, so [`velocity`](Plant::velocity) is `None` (a task can
-/// name the state `v`, but not the vector `v`).
-#[derive(Debug, Clone)]
+/// The dynamic unicycle's vector field: state `px, py` (m), `theta` (rad, from the x axis,
+/// counter-clockwise), `v` (m/s, forward speed); input `a` (m/s², forward acceleration), `omega`
+/// (rad/s, turn rate). The speed `v` is a scalar state, not a velocity vector, so the model's
+/// [`velocity`](super::Plant::velocity) is `None` (a task can name the state `v`, but not the
+/// vector `v`).
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct DynamicUnicycle {
-    state_names: Vec<String>,
-    input_names: Vec<String>,
-    position: Vec<usize>,
     /// The model parameters.
     pub params: DynamicUnicycleParams,
 }
 
 impl DynamicUnicycle {
-    /// A dynamic unicycle with the given parameters.
-    pub fn new(params: DynamicUnicycleParams) -> Self {
-        DynamicUnicycle {
-            state_names: ["px", "py", "theta", "v"].map(String::from).to_vec(),
-            input_names: ["a", "omega"].map(String::from).to_vec(),
-            position: vec![0, 1],
-            params,
-        }
+    /// The dynamic unicycle as a model: its field behind [`Rk4`] with `params.substeps`
+    /// substeps, and the braking and go-to-goal policies of the module docs.
+    pub fn model(params: DynamicUnicycleParams) -> Result<Model<Rk4<DynamicUnicycle>>, ParamError> {
+        params.validate()?;
+        let space = StateSpace::new(&["px", "py", "theta", "v"], &["a", "omega"])?
+            .with_position(&["px", "py"])?;
+        let p = params.clone();
+        let dynamics = Rk4::new(DynamicUnicycle { params }, p.substeps)?;
+        Ok(Model::new("dynamic_unicycle", space, dynamics)?
+            .with_braking(StraightStop { gain: p.brake_gain })
+            .with_goal(goal_law(move |x: &[Dual64], goal, out| {
+                let (ahead, turn) = goal_bearing(x[0], x[1], x[2], goal, p.goal_radius);
+                out[0] = (ahead * p.goal_speed_gain - x[3]) * p.goal_accel_gain;
+                out[1] = turn * p.goal_turn_gain;
+            })))
     }
 }
 
-impl Default for DynamicUnicycle {
-    fn default() -> Self {
-        Self::new(DynamicUnicycleParams::default())
-    }
-}
-
-impl DualField for DynamicUnicycle {
-    fn field_state_dim(&self) -> usize {
+impl VectorField for DynamicUnicycle {
+    fn state_dim(&self) -> usize {
         4
     }
-    fn field_input_dim(&self) -> usize {
+    fn input_dim(&self) -> usize {
         2
     }
-    fn field<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], out: &mut [D]) {
+    fn eval<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], out: &mut [D]) {
         let (s, c) = x[2].sin_cos();
         out[0] = x[3] * c;
         out[1] = x[3] * s;
@@ -114,25 +114,14 @@ impl DualField for DynamicUnicycle {
     }
 }
 
-impl Plant for DynamicUnicycle {
-    fn name(&self) -> &str {
-        "dynamic_unicycle"
-    }
-    fn state_names(&self) -> &[String] {
-        &self.state_names
-    }
-    fn input_names(&self) -> &[String] {
-        &self.input_names
-    }
-    fn position(&self) -> &[usize] {
-        &self.position
-    }
-    fn velocity(&self) -> Option<&[usize]> {
-        None
-    }
-    super::dual_rk4::rk4_plant_methods!(6);
+/// The straight-line stop `a = clamp(−k_b v)`, `ω = clamp(0)`.
+#[derive(Debug, Clone, Copy)]
+struct StraightStop {
+    gain: f64,
+}
 
-    fn braking_policy(
+impl BrakingPolicy for StraightStop {
+    fn braking_input(
         &self,
         x: &[f64],
         lower: &[f64],
@@ -141,28 +130,9 @@ impl Plant for DynamicUnicycle {
         jac: &mut DMatrix<f64>,
     ) {
         jac.fill(0.0);
-        u[0] = -self.params.brake_gain * x[3];
+        u[0] = -self.gain * x[3];
         u[1] = 0.0;
-        jac[(0, 3)] = -self.params.brake_gain;
+        jac[(0, 3)] = -self.gain;
         saturate(lower, upper, u, jac);
-    }
-
-    fn goal_policy(
-        &self,
-        x: &[f64],
-        goal: &[f64],
-        lower: &[f64],
-        upper: &[f64],
-        u: &mut [f64],
-        jac: &mut DMatrix<f64>,
-    ) -> bool {
-        debug_assert_eq!(goal.len(), 2);
-        let p = &self.params;
-        clamped_policy(x, lower, upper, u, jac, |xd: &[Dual64], out| {
-            let (ahead, turn) = goal_bearing(xd[0], xd[1], xd[2], goal, p.goal_radius);
-            out[0] = (ahead * p.goal_speed_gain - xd[3]) * p.goal_accel_gain;
-            out[1] = turn * p.goal_turn_gain;
-        });
-        true
     }
 }

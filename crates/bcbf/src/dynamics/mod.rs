@@ -1,9 +1,20 @@
-//! Control-affine plants `ẋ = f(x) + g(x) u` (1) and their discretizations.
+//! Control-affine plants `ẋ = f(x) + g(x) u` (1), their discretizations and their backup policies.
 //!
-//! A [`Plant`] gives `f`, `g`, a one-step map `x⁺ = F_Δ(x, u)` with exact Jacobians (for the MPC
-//! backup and the sensitivity recursion, docs/method.md), and a braking policy for the safety backup
-//! (docs/method.md), and optionally a go-to-goal feedback policy (an alternative backup for an
-//! Eventually part). Every model and its parameters are described in docs/models.md.
+//! A model is three things, kept apart so that a user supplies only what a task needs:
+//!
+//! - **what it is** — a [`StateSpace`]: state and input names, and which states form the task's
+//!   position vector `p` and velocity vector `v`;
+//! - **what it does** — its [`Dynamics`]: `f`, `g`, the one-step map `x⁺ = F_Δ(x, u)` and its exact
+//!   Jacobians (for the MPC backup and the sensitivity recursion, docs/method.md);
+//! - **its backup policies** — a [`BrakingPolicy`] for the safety backup (needed when the task has
+//!   an Always part) and a [`GoalPolicy`] for the feedback backup of an Eventually part (needed only
+//!   where a scenario asks for one).
+//!
+//! A [`Plant`] is what the filter takes: the dynamics, the state space and the policies it has.
+//! [`Model`] puts the three together from parts; a user's own robot is usually
+//! `Model::new(name, space, Rk4::new(field, substeps)?)` with a [`VectorField`] written once,
+//! generic over the scalar, and its policies from [`braking_law`] and [`goal_law`]
+//! (`crates/bcbf/examples/custom_robot.rs`, docs/models.md "Your own model").
 //!
 //! | model | state | input | step |
 //! |---|---|---|---|
@@ -12,45 +23,63 @@
 //! | [`Unicycle`] | `px, py, theta` | `v, omega` | RK4 |
 //! | [`DynamicUnicycle`] | `px, py, theta, v` | `a, omega` | RK4 |
 //! | [`PlanarQuadrotor`] | `px, pz, theta, vx, vz, omega` | `t1, t2` | RK4 |
+//! | [`ExpressionField`] | from a scenario file | from a scenario file | RK4 |
 //!
-//! The nonlinear models write their vector field once over dual numbers ([`DualField`]); their step
-//! is RK4 with a fixed number of substeps and their Jacobians are that same RK4 run on dual numbers
-//! ([`rk4_field_jacobians_vec`], one pass on a vector dual number), exact to rounding. The per-step
-//! path of every model uses stack buffers of at most [`MAX_DIM`] entries and allocates nothing.
+//! The nonlinear models are vector fields behind the public [`Rk4`] adapter, exactly as a user's
+//! model is: RK4 with a fixed number of substeps, and Jacobians from that same RK4 run on dual
+//! numbers (one pass on a vector dual number), exact to rounding. The per-step path of every model
+//! uses stack buffers of at most [`MAX_DIM`] entries and allocates nothing.
 
 mod double_integrator;
-mod dual_rk4;
 mod dynamic_unicycle;
+mod expression;
+mod model;
 mod planar_quadrotor;
 mod policy;
+mod rk4;
 mod single_integrator;
 mod unicycle;
 
 pub use double_integrator::DoubleIntegrator;
-pub use dual_rk4::{
-    field_drift, field_input_matrix, field_jacobians, rk4_dual, rk4_field_jacobians,
-    rk4_field_jacobians_vec, rk4_field_step, rk4_field_step_length_derivative, DualField,
-};
 pub use dynamic_unicycle::{DynamicUnicycle, DynamicUnicycleParams};
+pub use expression::{ExpressionError, ExpressionField, ExpressionLaw, ExpressionModelSpec};
+pub use model::{BrakingPolicy, GoalPolicy, Model, StateSpace};
+/// The dual numbers a [`VectorField`] and a policy law are written on (re-exported from
+/// `num-dual`, so that a model needs no dependency of its own).
+pub use num_dual::{Dual64, DualNum};
 pub use planar_quadrotor::{PlanarQuadrotor, PlanarQuadrotorParams};
-pub use policy::{clamped_policy, saturate};
+pub use policy::{braking_law, clamped_policy, goal_law, saturate};
+pub use rk4::{
+    field_drift, field_input_matrix, field_jacobians, rk4_dual, rk4_field_jacobians,
+    rk4_field_jacobians_vec, rk4_field_step, rk4_field_step_length_derivative, Rk4, VectorField,
+};
 pub use single_integrator::SingleIntegrator;
 pub use unicycle::{Unicycle, UnicycleParams};
 
 use nalgebra::DMatrix;
 
-/// The largest state dimension and the largest input dimension a model built on [`DualField`] or
-/// [`clamped_policy`] may have: the size of their stack buffers.
+/// The largest state dimension and the largest input dimension a model may have: the size of the
+/// per-step stack buffers.
 pub const MAX_DIM: usize = 16;
 
-/// A model parameter out of its range, found by a params struct's `validate()`.
+/// A model parameter or description out of its range, found when a model is built or validated.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("model.{field}: {message}")]
 pub struct ParamError {
-    /// The parameter's name, the params struct field and the scenario key in `[model]`.
-    pub field: &'static str,
+    /// The parameter's name: the params struct field and the scenario key in `[model]`.
+    pub field: String,
     /// What is wrong, with the value found.
     pub message: String,
+}
+
+impl ParamError {
+    /// An error about `field`.
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        ParamError {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
 }
 
 /// `Ok` if `value` is finite and positive, else a [`ParamError`] for `field`.
@@ -58,50 +87,32 @@ pub(crate) fn check_positive(field: &'static str, value: f64) -> Result<(), Para
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(ParamError {
+        Err(ParamError::new(
             field,
-            message: format!("must be positive, got {value}"),
-        })
+            format!("must be positive, got {value}"),
+        ))
     }
 }
 
-/// `Ok` if `value` is at least 1, else a [`ParamError`] for `field`.
+/// `Ok` if `value` is between 1 and 1000, else a [`ParamError`] for `field`.
 pub(crate) fn check_count(field: &'static str, value: usize) -> Result<(), ParamError> {
     if (1..=1000).contains(&value) {
         Ok(())
     } else {
-        Err(ParamError {
+        Err(ParamError::new(
             field,
-            message: format!("must be between 1 and 1000, got {value}"),
-        })
+            format!("must be between 1 and 1000, got {value}"),
+        ))
     }
 }
 
-/// A control-affine plant `ẋ = f(x) + g(x) u`.
+/// What a model does: the control-affine vector field `ẋ = f(x) + g(x) u`, its discretization
+/// `x⁺ = F_Δ(x, u)` and their exact Jacobians.
 ///
-/// Slices passed in have the plant's state length `n` or input length `m`; a wrong length is a
-/// programming error (checked by `debug_assert!`).
-pub trait Plant: Send + Sync {
-    /// A short name for messages and files.
-    fn name(&self) -> &str;
-    /// State component names, e.g. `px, py, vx, vy`.
-    fn state_names(&self) -> &[String];
-    /// Input component names, e.g. `ax, ay`.
-    fn input_names(&self) -> &[String];
-    /// Indices of the position vector `p` in the state.
-    fn position(&self) -> &[usize];
-    /// Indices of the velocity vector `v`, where the model has one.
-    fn velocity(&self) -> Option<&[usize]>;
-
-    /// State dimension `n`.
-    fn state_dim(&self) -> usize {
-        self.state_names().len()
-    }
-    /// Input dimension `m`.
-    fn input_dim(&self) -> usize {
-        self.input_names().len()
-    }
-
+/// Slices passed in have the model's state length `n` or input length `m`; a wrong length is a
+/// programming error (checked by `debug_assert!`). A vector field written once generically over
+/// the scalar gets every method from the [`Rk4`] adapter.
+pub trait Dynamics: Send + Sync {
     /// Drift `f(x)` into `out` (length `n`).
     fn drift(&self, x: &[f64], out: &mut [f64]);
     /// Input matrix `g(x)` into `out` (`n × m`).
@@ -123,21 +134,10 @@ pub trait Plant: Send + Sync {
         b: &mut DMatrix<f64>,
     );
 
-    /// The braking policy `π_brake(x)` of the safety backup: drives the velocity to zero inside the
-    /// input box `[lower, upper]`. Writes the input into `u` and `∂π/∂x` (`m × n`) into `jac`.
-    fn braking_policy(
-        &self,
-        x: &[f64],
-        lower: &[f64],
-        upper: &[f64],
-        u: &mut [f64],
-        jac: &mut DMatrix<f64>,
-    );
-
     /// `∂F_Δ/∂Δ (x, u)` into `out` (length `n`): how one step's end state moves with the step
     /// length, `u` held. The default is the vector field at the end state, `f(x⁺) + g(x⁺) u` with
-    /// `x⁺ = F_Δ(x, u)`, exact for an exact discretization (the flow); the RK4 models override it
-    /// with the derivative of their scheme ([`rk4_field_step_length_derivative`]), exact to rounding.
+    /// `x⁺ = F_Δ(x, u)`, exact for an exact discretization (the flow); [`Rk4`] overrides it with
+    /// the derivative of its scheme ([`rk4_field_step_length_derivative`]), exact to rounding.
     ///
     /// # Panics
     /// The default panics if `n` exceeds [`MAX_DIM`] (its stack buffer).
@@ -148,14 +148,20 @@ pub trait Plant: Send + Sync {
         self.vector_field(&end[..n], u, out);
     }
 
+    /// The state and input dimensions `(n, m)`, where the dynamics know them ([`Model::new`] then
+    /// checks them against its state space). Default `None`.
+    fn dims(&self) -> Option<(usize, usize)> {
+        None
+    }
+
     /// Whether `F_Δ` is linear in `(x, u)` (then the MPC needs no trust region). Default `false`.
     fn is_linear(&self) -> bool {
         false
     }
 
     /// The continuous-time Jacobians `∂(f + g u)/∂x` into `a` (`n × n`) and `∂(f + g u)/∂u = g(x)`
-    /// into `b` (`n × m`) at `(x, u)`. Returns `false` (and leaves both untouched) if the plant does
-    /// not provide them; every model in this module does.
+    /// into `b` (`n × m`) at `(x, u)`. Returns `false` (and leaves both untouched) if the dynamics
+    /// do not provide them; every model in this module does.
     fn vector_field_jacobians(
         &self,
         _x: &[f64],
@@ -165,27 +171,54 @@ pub trait Plant: Send + Sync {
     ) -> bool {
         false
     }
+}
 
-    /// A go-to-goal feedback policy `π_goal(x)` that drives the position `p` (the components
-    /// [`position`](Plant::position)) to `goal` (same length) and comes to rest there, inside the input
-    /// box `[lower, upper]`. Writes the input into `u` and `∂π/∂x` (`m × n`) into `jac` and returns
-    /// `true`; returns `false` (leaving `u`, `jac` untouched) if the plant has no such policy (the
-    /// default). Each model documents its gains and its non-smooth points.
-    fn goal_policy(
-        &self,
-        _x: &[f64],
-        _goal: &[f64],
-        _lower: &[f64],
-        _upper: &[f64],
-        _u: &mut [f64],
-        _jac: &mut DMatrix<f64>,
-    ) -> bool {
-        false
+/// A model as the safety filter uses it: its [`Dynamics`], its [`StateSpace`] and the backup
+/// policies it has.
+pub trait Plant: Dynamics {
+    /// A short name for messages and files.
+    fn name(&self) -> &str;
+    /// What the model is: state and input names, position and velocity.
+    fn space(&self) -> &StateSpace;
+    /// The braking policy of the safety backup, if the model has one (a task with an Always part
+    /// needs it).
+    fn braking(&self) -> Option<&dyn BrakingPolicy> {
+        None
+    }
+    /// The go-to-goal policy of the feedback backup, if the model has one (needed only by an
+    /// Eventually part whose backup is the feedback backup).
+    fn goal(&self) -> Option<&dyn GoalPolicy> {
+        None
+    }
+
+    /// State component names, e.g. `px, py, vx, vy`.
+    fn state_names(&self) -> &[String] {
+        self.space().state_names()
+    }
+    /// Input component names, e.g. `ax, ay`.
+    fn input_names(&self) -> &[String] {
+        self.space().input_names()
+    }
+    /// Indices of the position vector `p` in the state.
+    fn position(&self) -> &[usize] {
+        self.space().position()
+    }
+    /// Indices of the velocity vector `v`, where the model has one.
+    fn velocity(&self) -> Option<&[usize]> {
+        self.space().velocity()
+    }
+    /// State dimension `n`.
+    fn state_dim(&self) -> usize {
+        self.space().state_dim()
+    }
+    /// Input dimension `m`.
+    fn input_dim(&self) -> usize {
+        self.space().input_dim()
     }
 }
 
 /// One classical Runge–Kutta step of `ẋ = f(x) + g(x) u` with `u` held; `work` needs `5n` entries.
-pub fn rk4_step<P: Plant + ?Sized>(
+pub fn rk4_step<P: Dynamics + ?Sized>(
     plant: &P,
     x: &[f64],
     u: &[f64],

@@ -5,10 +5,9 @@
 //!
 //! Sign convention: `x` to the right, `z` up, `θ` counter-clockwise in that plane (so a positive
 //! tilt points the thrust towards −x); rotor 1 sits at `−l` (left), rotor 2 at `+l` (right) along
-//! the body axis, so `t2 > t1` turns the vehicle counter-clockwise. Discretized by RK4
-//! ([`rk4_field_step`](super::rk4_field_step), default 2 substeps per step) with exact
-//! dual-number Jacobians (one vector-dual pass,
-//! [`rk4_field_jacobians_vec`](super::rk4_field_jacobians_vec)).
+//! the body axis, so `t2 > t1` turns the vehicle counter-clockwise. A [`VectorField`] behind the
+//! public [`Rk4`] adapter (default 2 substeps per step, exact dual-number Jacobians);
+//! [`PlanarQuadrotor::model`] builds the model.
 //!
 //! Braking and go-to-goal share one saturated cascade: a desired acceleration `(a_x, a_z)` becomes
 //! a desired tilt `θ_d = −θ_max tanh(a_x / (g θ_max))` (≈ `−a_x / g` for small tilts, never beyond
@@ -21,8 +20,10 @@
 //! except where a thrust saturates. The attitude error is not wrapped: the laws level the vehicle
 //! to `θ = 0`, not to the nearest multiple of `2π`.
 
-use super::{check_count, check_positive, clamped_policy, DualField, ParamError, Plant};
-use nalgebra::DMatrix;
+use super::{
+    braking_law, check_count, check_positive, goal_law, Model, ParamError, Rk4, StateSpace,
+    VectorField,
+};
 use num_dual::{Dual64, DualNum};
 
 /// Parameters of the planar quadrotor (scenario keys in `[model]` with the same names). The
@@ -85,73 +86,79 @@ impl PlanarQuadrotorParams {
         check_positive("attitude_kd", self.attitude_kd)?;
         check_positive("max_tilt", self.max_tilt)?;
         if self.max_tilt >= std::f64::consts::FRAC_PI_2 {
-            return Err(ParamError {
-                field: "max_tilt",
-                message: format!("must be below π/2, got {}", self.max_tilt),
-            });
+            return Err(ParamError::new(
+                "max_tilt",
+                format!("must be below π/2, got {}", self.max_tilt),
+            ));
         }
         check_positive("goal_kp", self.goal_kp)?;
         check_positive("goal_kd", self.goal_kd)
     }
 }
 
-/// Planar quadrotor: state `px, pz` (m), `theta` (rad), `vx, vz` (m/s), `omega` (rad/s); input the
-/// rotor thrusts `t1, t2` (N). Position `p = (px, pz)`, velocity `v = (vx, vz)`.
-#[derive(Debug, Clone)]
+/// The planar quadrotor's vector field: state `px, pz` (m), `theta` (rad), `vx, vz` (m/s),
+/// `omega` (rad/s); input the rotor thrusts `t1, t2` (N). Position `p = (px, pz)`, velocity
+/// `v = (vx, vz)`.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct PlanarQuadrotor {
-    state_names: Vec<String>,
-    input_names: Vec<String>,
-    position: Vec<usize>,
-    velocity: Vec<usize>,
     /// The model parameters.
     pub params: PlanarQuadrotorParams,
 }
 
 impl PlanarQuadrotor {
-    /// A planar quadrotor with the given parameters.
-    pub fn new(params: PlanarQuadrotorParams) -> Self {
-        PlanarQuadrotor {
-            state_names: ["px", "pz", "theta", "vx", "vz", "omega"]
-                .map(String::from)
-                .to_vec(),
-            input_names: ["t1", "t2"].map(String::from).to_vec(),
-            position: vec![0, 1],
-            velocity: vec![3, 4],
-            params,
-        }
+    /// The planar quadrotor as a model: its field behind [`Rk4`] with `params.substeps`
+    /// substeps, and the braking (hover) and go-to-goal policies of the module docs.
+    pub fn model(params: PlanarQuadrotorParams) -> Result<Model<Rk4<PlanarQuadrotor>>, ParamError> {
+        params.validate()?;
+        let space = StateSpace::new(&["px", "pz", "theta", "vx", "vz", "omega"], &["t1", "t2"])?
+            .with_position(&["px", "pz"])?
+            .with_velocity(&["vx", "vz"])?;
+        let (brake, goal) = (params.clone(), params.clone());
+        let substeps = params.substeps;
+        let dynamics = Rk4::new(PlanarQuadrotor { params }, substeps)?;
+        Ok(Model::new("planar_quadrotor", space, dynamics)?
+            .with_braking(braking_law(move |x: &[Dual64], out| {
+                let k = brake.brake_gain;
+                stabilizer(&brake, x, -x[3] * k, -x[4] * k, out);
+            }))
+            .with_goal(goal_law(move |x: &[Dual64], target, out| {
+                let (kp, kd) = (goal.goal_kp, goal.goal_kd);
+                let ax = (-x[0] + target[0]) * kp - x[3] * kd;
+                let az = (-x[1] + target[1]) * kp - x[4] * kd;
+                stabilizer(&goal, x, ax, az, out);
+            })))
     }
 
     /// The thrust per rotor that holds the vehicle level in hover, `m g / 2` (N).
     pub fn hover_thrust(&self) -> f64 {
         0.5 * self.params.mass * self.params.gravity
     }
-
-    /// The unsaturated cascade: rotor thrusts that realise the desired acceleration `(ax, az)`.
-    fn stabilizer<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], ax: D, az: D, out: &mut [D]) {
-        let p = &self.params;
-        let tilt = -(ax / (p.gravity * p.max_tilt)).tanh() * p.max_tilt;
-        let thrust = (az + p.gravity) * p.mass;
-        let angular_accel = (tilt - x[2]) * p.attitude_kp - x[5] * p.attitude_kd;
-        let half_difference = angular_accel * (0.5 * p.inertia / p.arm);
-        out[0] = thrust * 0.5 - half_difference;
-        out[1] = thrust * 0.5 + half_difference;
-    }
 }
 
-impl Default for PlanarQuadrotor {
-    fn default() -> Self {
-        Self::new(PlanarQuadrotorParams::default())
-    }
+/// The unsaturated cascade: rotor thrusts that realise the desired acceleration `(ax, az)`.
+fn stabilizer<D: DualNum<Primitive = f64> + Copy>(
+    p: &PlanarQuadrotorParams,
+    x: &[D],
+    ax: D,
+    az: D,
+    out: &mut [D],
+) {
+    let tilt = -(ax / (p.gravity * p.max_tilt)).tanh() * p.max_tilt;
+    let thrust = (az + p.gravity) * p.mass;
+    let angular_accel = (tilt - x[2]) * p.attitude_kp - x[5] * p.attitude_kd;
+    let half_difference = angular_accel * (0.5 * p.inertia / p.arm);
+    out[0] = thrust * 0.5 - half_difference;
+    out[1] = thrust * 0.5 + half_difference;
 }
 
-impl DualField for PlanarQuadrotor {
-    fn field_state_dim(&self) -> usize {
+impl VectorField for PlanarQuadrotor {
+    fn state_dim(&self) -> usize {
         6
     }
-    fn field_input_dim(&self) -> usize {
+    fn input_dim(&self) -> usize {
         2
     }
-    fn field<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], out: &mut [D]) {
+    fn eval<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], out: &mut [D]) {
         let p = &self.params;
         let (s, c) = x[2].sin_cos();
         let thrust = u[0] + u[1];
@@ -161,57 +168,5 @@ impl DualField for PlanarQuadrotor {
         out[3] = -thrust * s / p.mass;
         out[4] = thrust * c / p.mass - p.gravity;
         out[5] = (u[1] - u[0]) * (p.arm / p.inertia);
-    }
-}
-
-impl Plant for PlanarQuadrotor {
-    fn name(&self) -> &str {
-        "planar_quadrotor"
-    }
-    fn state_names(&self) -> &[String] {
-        &self.state_names
-    }
-    fn input_names(&self) -> &[String] {
-        &self.input_names
-    }
-    fn position(&self) -> &[usize] {
-        &self.position
-    }
-    fn velocity(&self) -> Option<&[usize]> {
-        Some(&self.velocity)
-    }
-    super::dual_rk4::rk4_plant_methods!(8);
-
-    fn braking_policy(
-        &self,
-        x: &[f64],
-        lower: &[f64],
-        upper: &[f64],
-        u: &mut [f64],
-        jac: &mut DMatrix<f64>,
-    ) {
-        let k = self.params.brake_gain;
-        clamped_policy(x, lower, upper, u, jac, |xd: &[Dual64], out| {
-            self.stabilizer(xd, -xd[3] * k, -xd[4] * k, out);
-        });
-    }
-
-    fn goal_policy(
-        &self,
-        x: &[f64],
-        goal: &[f64],
-        lower: &[f64],
-        upper: &[f64],
-        u: &mut [f64],
-        jac: &mut DMatrix<f64>,
-    ) -> bool {
-        debug_assert_eq!(goal.len(), 2);
-        let (kp, kd) = (self.params.goal_kp, self.params.goal_kd);
-        clamped_policy(x, lower, upper, u, jac, |xd: &[Dual64], out| {
-            let ax = (-xd[0] + goal[0]) * kp - xd[3] * kd;
-            let az = (-xd[1] + goal[1]) * kp - xd[4] * kd;
-            self.stabilizer(xd, ax, az, out);
-        });
-        true
     }
 }

@@ -54,3 +54,60 @@ pub fn saturate(lower: &[f64], upper: &[f64], u: &mut [f64], jac: &mut DMatrix<f
         }
     }
 }
+
+/// A [`BrakingPolicy`](super::BrakingPolicy) from an unsaturated law written on dual numbers:
+/// `law(x, u)` writes `π_raw(x)`; the policy is `clamp(π_raw(x))` with its exact Jacobian
+/// ([`clamped_policy`]).
+///
+/// ```
+/// # use bcbf::dynamics::braking_law;
+/// // A double integrator on one axis, state [p, v]: brake with u = −3 v.
+/// let brake = braking_law(|x, u| u[0] = -x[1] * 3.0);
+/// ```
+pub fn braking_law<F>(law: F) -> impl super::BrakingPolicy
+where
+    F: Fn(&[Dual64], &mut [Dual64]) + Send + Sync,
+{
+    ClampedBraking(law)
+}
+
+/// A [`GoalPolicy`](super::GoalPolicy) from an unsaturated law written on dual numbers:
+/// `law(x, goal, u)` writes `π_raw(x)` for the goal position `goal`; the policy is
+/// `clamp(π_raw(x))` with its exact Jacobian ([`clamped_policy`]).
+pub fn goal_law<F>(law: F) -> impl super::GoalPolicy
+where
+    F: Fn(&[Dual64], &[f64], &mut [Dual64]) + Send + Sync,
+{
+    ClampedGoal(law)
+}
+
+struct ClampedBraking<F>(F);
+
+impl<F: Fn(&[Dual64], &mut [Dual64]) + Send + Sync> super::BrakingPolicy for ClampedBraking<F> {
+    fn braking_input(
+        &self,
+        x: &[f64],
+        lower: &[f64],
+        upper: &[f64],
+        u: &mut [f64],
+        jac: &mut DMatrix<f64>,
+    ) {
+        clamped_policy(x, lower, upper, u, jac, |xd, out| (self.0)(xd, out));
+    }
+}
+
+struct ClampedGoal<F>(F);
+
+impl<F: Fn(&[Dual64], &[f64], &mut [Dual64]) + Send + Sync> super::GoalPolicy for ClampedGoal<F> {
+    fn goal_input(
+        &self,
+        x: &[f64],
+        goal: &[f64],
+        lower: &[f64],
+        upper: &[f64],
+        u: &mut [f64],
+        jac: &mut DMatrix<f64>,
+    ) {
+        clamped_policy(x, lower, upper, u, jac, |xd, out| (self.0)(xd, goal, out));
+    }
+}

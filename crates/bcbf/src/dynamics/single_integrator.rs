@@ -5,17 +5,15 @@
 //! matters for an input box that excludes 0). Go-to-goal: the saturated proportional law
 //! `u = clamp(k_p (goal − p))` per axis.
 
-use super::{saturate, Plant};
+use super::{saturate, BrakingPolicy, Dynamics, GoalPolicy, Plant, StateSpace};
 use nalgebra::DMatrix;
 
 /// Single integrator in the plane: state `px, py` (m), input `vx, vy` (m/s). Position is the whole
-/// state; there is no velocity state, so [`velocity`](Plant::velocity) is `None` (the input is the
+/// state; there is no velocity state, so [`velocity`](super::Plant::velocity) is `None` (the input is the
 /// velocity).
 #[derive(Debug, Clone)]
 pub struct SingleIntegrator {
-    state_names: Vec<String>,
-    input_names: Vec<String>,
-    position: Vec<usize>,
+    space: StateSpace,
     /// Gain `k_p` of the go-to-goal policy `u = clamp(k_p (goal − p))` (1/s, default 2: the distance
     /// halves every 0.35 s until the input saturates).
     pub goal_kp: f64,
@@ -25,9 +23,9 @@ impl SingleIntegrator {
     /// The planar single integrator with the default goal gain.
     pub fn new() -> Self {
         SingleIntegrator {
-            state_names: vec!["px".into(), "py".into()],
-            input_names: vec!["vx".into(), "vy".into()],
-            position: vec![0, 1],
+            space: StateSpace::new(&["px", "py"], &["vx", "vy"])
+                .and_then(|s| s.with_position(&["px", "py"]))
+                .expect("the single integrator's names are valid"),
             goal_kp: 2.0,
         }
     }
@@ -48,17 +46,20 @@ impl Plant for SingleIntegrator {
     fn name(&self) -> &str {
         "single_integrator_2d"
     }
-    fn state_names(&self) -> &[String] {
-        &self.state_names
+    fn space(&self) -> &StateSpace {
+        &self.space
     }
-    fn input_names(&self) -> &[String] {
-        &self.input_names
+    fn braking(&self) -> Option<&dyn BrakingPolicy> {
+        Some(self)
     }
-    fn position(&self) -> &[usize] {
-        &self.position
+    fn goal(&self) -> Option<&dyn GoalPolicy> {
+        Some(self)
     }
-    fn velocity(&self) -> Option<&[usize]> {
-        None
+}
+
+impl Dynamics for SingleIntegrator {
+    fn dims(&self) -> Option<(usize, usize)> {
+        Some((2, 2))
     }
     fn is_linear(&self) -> bool {
         true
@@ -106,8 +107,10 @@ impl Plant for SingleIntegrator {
         b.fill_with_identity();
         *b *= dt;
     }
+}
 
-    fn braking_policy(
+impl BrakingPolicy for SingleIntegrator {
+    fn braking_input(
         &self,
         _x: &[f64],
         lower: &[f64],
@@ -119,8 +122,10 @@ impl Plant for SingleIntegrator {
         jac.fill(0.0);
         saturate(lower, upper, u, jac);
     }
+}
 
-    fn goal_policy(
+impl GoalPolicy for SingleIntegrator {
+    fn goal_input(
         &self,
         x: &[f64],
         goal: &[f64],
@@ -128,7 +133,7 @@ impl Plant for SingleIntegrator {
         upper: &[f64],
         u: &mut [f64],
         jac: &mut DMatrix<f64>,
-    ) -> bool {
+    ) {
         debug_assert_eq!(goal.len(), 2);
         jac.fill(0.0);
         for i in 0..2 {
@@ -136,6 +141,5 @@ impl Plant for SingleIntegrator {
             jac[(i, i)] = -self.goal_kp;
         }
         saturate(lower, upper, u, jac);
-        true
     }
 }

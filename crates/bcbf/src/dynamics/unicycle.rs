@@ -1,7 +1,6 @@
 //! The kinematic unicycle `ṗx = v cos θ`, `ṗy = v sin θ`, `θ̇ = ω`: the inputs are the forward
-//! speed and the turn rate. Discretized by RK4 ([`rk4_field_step`](super::rk4_field_step)) with exact
-//! dual-number Jacobians (one vector-dual pass,
-//! [`rk4_field_jacobians_vec`](super::rk4_field_jacobians_vec)).
+//! speed and the turn rate. A [`VectorField`] behind the public [`Rk4`] adapter (exact dual-number
+//! Jacobians), as a user's own model would be; [`Unicycle::model`] builds the model.
 //!
 //! Braking: `u = clamp(0)` — the robot stops as soon as the input is zero.
 //!
@@ -19,7 +18,10 @@
 //! behind the robot (`e_f < 0`, `e_l = 0`), where `α` jumps between `±π`; elsewhere the Jacobian is
 //! exact.
 
-use super::{check_count, check_positive, clamped_policy, saturate, DualField, ParamError, Plant};
+use super::{
+    check_count, check_positive, goal_law, saturate, BrakingPolicy, Model, ParamError, Rk4,
+    StateSpace, VectorField,
+};
 use nalgebra::DMatrix;
 use num_dual::{Dual64, DualNum};
 
@@ -60,48 +62,70 @@ impl UnicycleParams {
     }
 }
 
-/// Kinematic unicycle: state `px, py` (m), `theta` (rad, from the x axis, counter-clockwise); input
-/// `v` (m/s, forward speed), `omega` (rad/s, turn rate). There is no velocity vector in the state, so
-/// [`velocity`](Plant::velocity) is `None`.
-#[derive(Debug, Clone)]
+/// The kinematic unicycle's vector field: state `px, py` (m), `theta` (rad, from the x axis,
+/// counter-clockwise); input `v` (m/s, forward speed), `omega` (rad/s, turn rate). There is no
+/// velocity vector in the state, so the model's [`velocity`](super::Plant::velocity) is `None`.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Unicycle {
-    state_names: Vec<String>,
-    input_names: Vec<String>,
-    position: Vec<usize>,
     /// The model parameters.
     pub params: UnicycleParams,
 }
 
 impl Unicycle {
-    /// A kinematic unicycle with the given parameters.
-    pub fn new(params: UnicycleParams) -> Self {
-        Unicycle {
-            state_names: ["px", "py", "theta"].map(String::from).to_vec(),
-            input_names: ["v", "omega"].map(String::from).to_vec(),
-            position: vec![0, 1],
-            params,
-        }
+    /// The kinematic unicycle as a model: its field behind [`Rk4`] with `params.substeps`
+    /// substeps, the braking policy `u = clamp(0)` and the go-to-goal policy of the module docs.
+    pub fn model(params: UnicycleParams) -> Result<Model<Rk4<Unicycle>>, ParamError> {
+        params.validate()?;
+        let space = StateSpace::new(&["px", "py", "theta"], &["v", "omega"])?
+            .with_position(&["px", "py"])?;
+        let (speed, turn, radius) = (
+            params.goal_speed_gain,
+            params.goal_turn_gain,
+            params.goal_radius,
+        );
+        let substeps = params.substeps;
+        let dynamics = Rk4::new(Unicycle { params }, substeps)?;
+        Ok(Model::new("unicycle", space, dynamics)?
+            .with_braking(StopAtOnce)
+            .with_goal(goal_law(move |x: &[Dual64], goal, out| {
+                let (ahead, bearing) = goal_bearing(x[0], x[1], x[2], goal, radius);
+                out[0] = ahead * speed;
+                out[1] = bearing * turn;
+            })))
     }
 }
 
-impl Default for Unicycle {
-    fn default() -> Self {
-        Self::new(UnicycleParams::default())
-    }
-}
-
-impl DualField for Unicycle {
-    fn field_state_dim(&self) -> usize {
+impl VectorField for Unicycle {
+    fn state_dim(&self) -> usize {
         3
     }
-    fn field_input_dim(&self) -> usize {
+    fn input_dim(&self) -> usize {
         2
     }
-    fn field<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], out: &mut [D]) {
+    fn eval<D: DualNum<Primitive = f64> + Copy>(&self, x: &[D], u: &[D], out: &mut [D]) {
         let (s, c) = x[2].sin_cos();
         out[0] = u[0] * c;
         out[1] = u[0] * s;
         out[2] = u[1];
+    }
+}
+
+/// The braking policy of models that are at rest as soon as the input is zero: `u = clamp(0)`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct StopAtOnce;
+
+impl BrakingPolicy for StopAtOnce {
+    fn braking_input(
+        &self,
+        _x: &[f64],
+        lower: &[f64],
+        upper: &[f64],
+        u: &mut [f64],
+        jac: &mut DMatrix<f64>,
+    ) {
+        u.fill(0.0);
+        jac.fill(0.0);
+        saturate(lower, upper, u, jac);
     }
 }
 
@@ -125,55 +149,4 @@ pub(crate) fn goal_bearing<D: DualNum<Primitive = f64> + Copy>(
     }
     let fade = distance_sq / (distance_sq + radius * radius);
     (ahead, left.atan2(ahead) * fade)
-}
-
-impl Plant for Unicycle {
-    fn name(&self) -> &str {
-        "unicycle"
-    }
-    fn state_names(&self) -> &[String] {
-        &self.state_names
-    }
-    fn input_names(&self) -> &[String] {
-        &self.input_names
-    }
-    fn position(&self) -> &[usize] {
-        &self.position
-    }
-    fn velocity(&self) -> Option<&[usize]> {
-        None
-    }
-    super::dual_rk4::rk4_plant_methods!(5);
-
-    fn braking_policy(
-        &self,
-        _x: &[f64],
-        lower: &[f64],
-        upper: &[f64],
-        u: &mut [f64],
-        jac: &mut DMatrix<f64>,
-    ) {
-        u.fill(0.0);
-        jac.fill(0.0);
-        saturate(lower, upper, u, jac);
-    }
-
-    fn goal_policy(
-        &self,
-        x: &[f64],
-        goal: &[f64],
-        lower: &[f64],
-        upper: &[f64],
-        u: &mut [f64],
-        jac: &mut DMatrix<f64>,
-    ) -> bool {
-        debug_assert_eq!(goal.len(), 2);
-        let p = &self.params;
-        clamped_policy(x, lower, upper, u, jac, |xd: &[Dual64], out| {
-            let (ahead, turn) = goal_bearing(xd[0], xd[1], xd[2], goal, p.goal_radius);
-            out[0] = ahead * p.goal_speed_gain;
-            out[1] = turn * p.goal_turn_gain;
-        });
-        true
-    }
 }

@@ -1,0 +1,308 @@
+//! Scenario files (TOML): the plant, the task, input bounds, the reference input, the initial
+//! state and the controller settings, loaded and validated in one place. The format is documented
+//! in `docs/scenario.md`; `scenarios/paper.toml` is the built-in default ([`PAPER_TOML`]).
+//!
+//! Loading goes: text → [`ScenarioFile`] (unknown keys rejected) → a complete TOML table with every
+//! default filled in → `--set KEY=VALUE` overrides by dotted path (`input.upper`, `task.1.interval`),
+//! each of which must name an existing key → [`ScenarioFile`] again → [`Scenario`], validated with
+//! messages that name the field.
+//!
+//! The loader is split by job: [`file`](mod@file) (the schema), `overrides` (`--set`), [`models`] (the
+//! model registry, where `kind = "expression"` and the built-in models register alike),
+//! [`reference`](mod@reference) (reference inputs) and `task` (the task, from text or tables).
+
+pub mod file;
+pub mod models;
+mod overrides;
+pub mod reference;
+mod task;
+
+pub use file::{
+    ControllerFile, InitialFile, InputFile, ModelFile, PartFile, PredicateFile, ReferenceFile,
+    ScenarioFile, SimFile, TaskFile,
+};
+pub use models::{ModelKind, MODEL_KINDS};
+pub use reference::{reference_variables, ExpressionReference, ReferenceInput};
+pub use task::model_variables;
+
+use crate::dynamics::Plant;
+use crate::settings::{AlwaysRows, InputBounds, Settings};
+use crate::spec::Task;
+use nalgebra::DMatrix;
+use overrides::{apply_override, collect_keys};
+
+/// The paper's Section V scenario, the built-in default.
+pub const PAPER_TOML: &str = include_str!("../../../../scenarios/paper.toml");
+
+/// Errors in loading a scenario. Each names the file or field it concerns.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file is not valid TOML or does not match the format (with line and column).
+    #[error("{source_name}: {message}")]
+    Parse {
+        /// File name or `<built-in>`.
+        source_name: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// A field has an invalid value.
+    #[error("{source_name}: {field}: {message}")]
+    Invalid {
+        /// File name.
+        source_name: String,
+        /// Dotted field path.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A `--set` override is malformed or names a key that does not exist.
+    #[error("--set {assignment}: {message}")]
+    Override {
+        /// The `KEY=VALUE` text.
+        assignment: String,
+        /// What is wrong, with the valid keys.
+        message: String,
+    },
+}
+
+/// A loaded, validated scenario.
+pub struct Scenario {
+    /// Name.
+    pub name: String,
+    /// The plant.
+    pub plant: Box<dyn Plant>,
+    /// The task.
+    pub task: Task,
+    /// Controller settings.
+    pub settings: Settings,
+    /// Input bounds.
+    pub bounds: InputBounds,
+    /// Reference input.
+    pub reference: ReferenceInput,
+    /// Initial state.
+    pub initial_state: Vec<f64>,
+    /// Simulated time.
+    pub duration: f64,
+    /// The complete file, defaults filled in and overrides applied.
+    pub file: ScenarioFile,
+}
+
+impl std::fmt::Debug for Scenario {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Scenario")
+            .field("name", &self.name)
+            .field("task", &self.task)
+            .finish()
+    }
+}
+
+impl Scenario {
+    /// The built-in paper scenario.
+    pub fn paper() -> Result<Scenario, ScenarioError> {
+        Self::from_toml::<&str>(PAPER_TOML, "<built-in paper scenario>", &[])
+    }
+
+    /// Loads a scenario from TOML text; `overrides` are `KEY=VALUE` assignments applied in order.
+    pub fn from_toml<S: AsRef<str>>(
+        text: &str,
+        source_name: &str,
+        overrides: &[S],
+    ) -> Result<Scenario, ScenarioError> {
+        let parse_err = |message: String| ScenarioError::Parse {
+            source_name: source_name.to_string(),
+            message,
+        };
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| parse_err(e.to_string()))?;
+        let file = if overrides.is_empty() {
+            file
+        } else {
+            let mut table = toml::Table::try_from(&file).map_err(|e| parse_err(e.to_string()))?;
+            for assignment in overrides {
+                apply_override(&mut table, assignment.as_ref())?;
+            }
+            table
+                .try_into()
+                .map_err(|e: toml::de::Error| ScenarioError::Override {
+                    assignment: overrides
+                        .iter()
+                        .map(|s| s.as_ref())
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                    message: e.to_string(),
+                })?
+        };
+        build(file, source_name)
+    }
+
+    /// A safety filter for this scenario's plant, task, settings and input bounds.
+    pub fn filter(&self) -> Result<crate::filter::SafetyFilter, crate::filter::FilterError> {
+        crate::filter::SafetyFilter::new(
+            self.plant.as_ref(),
+            self.task.clone(),
+            self.settings.clone(),
+            self.bounds.clone(),
+        )
+    }
+
+    /// This scenario's closed loop with `filter` (from [`Scenario::filter`]): its reference, from
+    /// its initial state, for its duration.
+    pub fn simulate(
+        &self,
+        filter: &mut crate::filter::SafetyFilter,
+    ) -> Result<crate::sim::Run, crate::sim::SimError> {
+        crate::sim::simulate(
+            self.plant.as_ref(),
+            filter,
+            &self.reference,
+            &self.initial_state,
+            self.duration,
+        )
+    }
+
+    /// Always parts violated by the initial state at a window opening at `t = 0` (Assumption 1);
+    /// windows opening later are judged at their start during the run
+    /// ([`crate::sim::Run::window_start_violations`]).
+    pub fn initial_violations(&self) -> Vec<crate::monitor::WindowStartViolation> {
+        crate::monitor::window_start_violations(&self.task, &[0.0], &self.initial_state)
+    }
+
+    /// Every settable key of this scenario, as dotted paths.
+    pub fn keys(&self) -> Vec<String> {
+        let table = toml::Table::try_from(&self.file).unwrap_or_default();
+        let mut keys = Vec::new();
+        collect_keys(&toml::Value::Table(table), "", &mut keys);
+        keys
+    }
+}
+
+/// Builds and validates a scenario from its file structure.
+fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError> {
+    let invalid = |field: &str, message: String| ScenarioError::Invalid {
+        source_name: source_name.to_string(),
+        field: field.to_string(),
+        message,
+    };
+    let context = models::BuildContext {
+        initial_state: file.initial.state.as_deref(),
+    };
+    let plant = models::model_from(&file.model, &context)
+        .map_err(|e| invalid(&format!("model.{}", e.field), e.message))?;
+    let (n, m) = (plant.state_dim(), plant.input_dim());
+    let settings = settings_from(&file, m).map_err(|e| invalid(&e.field, e.message))?;
+    let bounds = InputBounds {
+        lower: file.input.lower.clone().unwrap_or_else(|| vec![-5.0; m]),
+        upper: file.input.upper.clone().unwrap_or_else(|| vec![5.0; m]),
+    };
+    bounds
+        .validate(m)
+        .map_err(|e| invalid(&e.field, e.message))?;
+    let initial_state = file.initial.state.clone().unwrap_or_else(|| vec![0.0; n]);
+    if initial_state.len() != n {
+        return Err(invalid(
+            "initial.state",
+            format!(
+                "has {} entries, the model has {n} states ({})",
+                initial_state.len(),
+                plant.state_names().join(", ")
+            ),
+        ));
+    }
+    if initial_state.iter().any(|v| !v.is_finite()) {
+        return Err(invalid("initial.state", "must be finite".into()));
+    }
+    let reference = reference::reference_from(&file.reference, plant.as_ref())
+        .map_err(|(f, msg)| invalid(&f, msg))?;
+    let task = task::task_from(&file, plant.as_ref()).map_err(|(f, msg)| invalid(&f, msg))?;
+    if plant.braking().is_none() {
+        if let Some(i) = task.always_indices().next() {
+            return Err(invalid(
+                "model.brake",
+                format!(
+                    "the task has an Always part (part {}), so the model needs a braking policy for its safety backup: one expression per input ({})",
+                    i + 1,
+                    plant.input_names().join(", ")
+                ),
+            ));
+        }
+    }
+    crate::backup::validate_feedback_parts(plant.as_ref(), &task, &settings)
+        .map_err(|e| invalid(&e.field, e.message))?;
+    let duration = file.duration.unwrap_or_else(|| task.horizon());
+    if !(duration.is_finite() && duration > 0.0) {
+        return Err(invalid(
+            "duration",
+            format!("must be positive and finite, got {duration}"),
+        ));
+    }
+    if duration < task.horizon() {
+        return Err(invalid(
+            "duration",
+            format!(
+                "{duration} s is shorter than the task, whose last window ends at {} s: the monitor could not judge every part",
+                task.horizon()
+            ),
+        ));
+    }
+    Ok(Scenario {
+        name: file.name.clone(),
+        plant,
+        task,
+        settings,
+        bounds,
+        reference,
+        initial_state,
+        duration,
+        file,
+    })
+}
+
+fn settings_from(
+    file: &ScenarioFile,
+    m: usize,
+) -> Result<Settings, crate::settings::SettingsError> {
+    let c = &file.controller;
+    let q = match &c.q {
+        None => DMatrix::identity(m, m),
+        Some(rows) => {
+            if rows.len() != m || rows.iter().any(|r| r.len() != m) {
+                return Err(crate::settings::SettingsError {
+                    field: "controller.q".into(),
+                    message: format!("must be {m} rows of {m} numbers"),
+                });
+            }
+            DMatrix::from_fn(m, m, |i, j| rows[i][j])
+        }
+    };
+    let always_rows = match c.always_rows.as_str() {
+        "all" => AlwaysRows::AllStages,
+        "stage0" => AlwaysRows::StageZero,
+        other => {
+            return Err(crate::settings::SettingsError {
+                field: "controller.always_rows".into(),
+                message: format!("must be `all` or `stage0` (the paper's Remark 4), got `{other}`"),
+            })
+        }
+    };
+    let settings = Settings {
+        dt: c.dt,
+        horizon: c.horizon,
+        stages: c.stages,
+        beta_terminal: c.beta_terminal,
+        beta_stage: c.beta_stage,
+        gamma_eventually: c.gamma_eventually,
+        gamma_always: c.gamma_always,
+        kappa: c.kappa,
+        q,
+        lead: c.lead,
+        always_rows,
+        scp_iterations: c.scp_iterations,
+        scp_tolerance: c.scp_tolerance,
+        brake_horizon: c.brake_horizon,
+        brake_stages: c.brake_stages,
+        brake_always: c.brake_always,
+        substeps: file.sim.substeps,
+        feedback_parts: c.feedback_parts.clone(),
+    };
+    settings.validate(m)?;
+    Ok(settings)
+}
