@@ -182,25 +182,20 @@ pub fn solver_json(filter: &SafetyFilter, task: &Task) -> Vec<Value> {
     eventually
         .zip(filter.backups())
         .filter_map(|((i, _), backup)| {
-            let program = backup.as_mpc()?.program();
-            let (warm_starts, cold_restarts) = program.warm_counts();
-            let (polishes, polished, hot_starts) = program.polish_counts();
-            let (whole, partial) = program.factor_counts();
-            let (predicted, misses) = program.prediction_counts();
-            let (analyses, refinements, _, _) = program.ipm_stats();
+            let c = backup.as_mpc()?.program().counters().ipm;
             Some(json!({
                 "part": i + 1,
-                "warm_starts": warm_starts,
-                "cold_restarts": cold_restarts,
-                "hot_starts": hot_starts,
-                "polishes": polishes,
-                "polished": polished,
-                "factorizations": whole,
-                "partial_factorizations": partial,
-                "predicted_rows": predicted,
-                "prediction_misses": misses,
-                "analyses": analyses,
-                "refinements": refinements,
+                "warm_starts": c.warm_starts,
+                "cold_restarts": c.warm_restarts,
+                "hot_starts": c.hot_starts,
+                "polishes": c.polishes,
+                "polished": c.polished,
+                "factorizations": c.factorizations,
+                "partial_factorizations": c.partial_factorizations,
+                "predicted_rows": c.predicted,
+                "prediction_misses": c.prediction_misses,
+                "analyses": c.analyses,
+                "refinements": c.refinements,
             }))
         })
         .collect()

@@ -7,8 +7,8 @@
 //!
 //! Run with `cargo bench -p bcbf --bench conic`; see BENCHMARKS.md for the figures.
 
-use bcbf::backup::conic::{quiet_settings, record_programs, ConicProgram, ConicSolver};
 use bcbf::scenario::Scenario;
+use bcbf::solver::{quiet_settings, record_programs, ConicProgram, ConicSolver};
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use std::path::Path;

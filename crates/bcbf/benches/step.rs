@@ -15,7 +15,6 @@
 //!
 //! Run with `cargo bench -p bcbf --bench step`; see BENCHMARKS.md for the figures.
 
-use bcbf::backup::conic::{with_solver, ConicSolver};
 use bcbf::backup::{BackupPlan, MpcBackup, Schedule};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
@@ -24,6 +23,7 @@ use bcbf::scenario::Scenario;
 use bcbf::sensitivity::RolloutWork;
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::sim::{simulate, Reference, Sinusoid};
+use bcbf::solver::{with_solver, ConicSolver};
 use bcbf::spec::{Predicate, Task};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::hint::black_box;

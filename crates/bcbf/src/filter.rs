@@ -18,8 +18,8 @@ use crate::backup::{
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::fallback::FallbackCounts;
-use crate::qp::{ActiveSetQp, DenseQpStatus};
 use crate::settings::{AlwaysRows, InputBounds, Settings, SettingsError};
+use crate::solver::{ActiveSetQp, DenseQpStatus};
 use crate::spec::{Task, Temporal};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -68,7 +68,7 @@ impl QpStatus {
 /// Which solver the filter QP uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum QpSolver {
-    /// The dense dual active-set solver [`crate::qp::ActiveSetQp`] (the default): exact to
+    /// The dense dual active-set solver [`crate::solver::ActiveSetQp`] (the default): exact to
     /// rounding, allocation-free after the first solves.
     #[default]
     ActiveSet,

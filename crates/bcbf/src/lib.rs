@@ -16,7 +16,7 @@
 //!
 //! The modules follow the method: [`spec`] (predicates, formulas, tasks), [`dynamics`] (plants),
 //! [`barrier`] (`h_G`), [`backup`] (MPC and braking backups), [`sensitivity`] (`S_k`), [`filter`]
-//! (the QP and the per-step controller), [`qp`] (the filter QP's dense active-set solver), [`fallback`] (what happens when a problem is infeasible),
+//! (the QP and the per-step controller), [`solver`] (the filter QP's and the MPC's solvers), [`fallback`] (what happens when a problem is infeasible),
 //! [`sim`] (the closed loop), [`monitor`] (independent verification), [`scenario`] (TOML files)
 //! and [`lang`] (the task language: parser, compiler and printer).
 //!
@@ -50,9 +50,9 @@ pub mod fallback;
 pub mod filter;
 pub mod lang;
 pub mod monitor;
-pub mod qp;
 pub mod scenario;
 pub mod sensitivity;
 pub mod settings;
 pub mod sim;
+pub mod solver;
 pub mod spec;

@@ -7,11 +7,11 @@
 //! last two with the step report reused through `SafetyFilter::step_into`. Exempt: the steps that
 //! set up a backup's convex program, and solves the structured solver hands to Clarabel.
 
-use bcbf::backup::conic::handovers_on_this_thread;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
 use bcbf::filter::{SafetyFilter, StepReport};
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::sim::{Reference, Sinusoid};
+use bcbf::solver::handovers_on_this_thread;
 use bcbf::spec::{Predicate, Task};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

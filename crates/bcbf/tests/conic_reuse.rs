@@ -7,7 +7,7 @@
 //! rows list the same columns in the same order, gives bit for bit the solutions of a fresh
 //! program's, and a program whose rows list other columns is converted anew.
 
-use bcbf::backup::conic::{quiet_settings, Affine, ConicProgram, ConicSolver};
+use bcbf::solver::{quiet_settings, Affine, ConicProgram, ConicSolver};
 use clarabel::solver::DefaultSettings;
 
 struct Rng(u64);
@@ -27,7 +27,7 @@ impl Rng {
 /// a ball constraint `‖z₀..₂ − c‖² ≤ w` as a rotated cone, a linear cost and a diagonal quadratic.
 fn program(prog: &mut ConicProgram, rng: &mut Rng) {
     let n = 8;
-    prog.reset(n, 1);
+    prog.reset(n);
     let term = Affine::term;
     for i in 0..n {
         prog.add_quadratic_cost(i, rng.uniform(0.1, 2.0));
@@ -113,7 +113,8 @@ fn compare(settings: DefaultSettings<f64>, tolerance: f64) {
             );
         }
     }
-    let (built, reused_count) = reused.solver_counts();
+    let counters = reused.counters();
+    let (built, reused_count) = (counters.clarabel_setups, counters.clarabel_reuses);
     println!("worst difference {worst:e}; {built} set-ups, {reused_count} reuses");
     assert_eq!(built, 1, "the structure never changes, so one set-up");
     assert_eq!(reused_count, 399);

@@ -1,15 +1,15 @@
-//! The structured interior-point solver (`backup::conic::ipm`) against Clarabel on the same convex
+//! The structured interior-point solver (`solver::ipm`) against Clarabel on the same convex
 //! programs: random programs of the MPC's class (box rows, banded equalities, inequalities, rotated
 //! cones for balls; feasible and infeasible), every convex subproblem of the shipped scenarios'
 //! closed loops, and the paper's closed loop run with either solver. The figures printed here are
 //! those quoted in BENCHMARKS.md.
 
-use bcbf::backup::conic::{
+use bcbf::monitor;
+use bcbf::scenario::Scenario;
+use bcbf::solver::{
     quiet_settings, record_programs, with_solver, with_tolerance, Affine, ConicProgram,
     ConicSolution, ConicSolver,
 };
-use bcbf::monitor;
-use bcbf::scenario::Scenario;
 use clarabel::solver::{DefaultSettings, SolverStatus};
 use nalgebra::{DMatrix, DVector};
 use std::path::Path;
@@ -130,7 +130,7 @@ impl Tally {
 /// inequalities and a few balls as rotated cones; `tight_box` makes infeasibility likely.
 fn random_program(prog: &mut ConicProgram, rng: &mut Rng) {
     let n = 4 + (rng.uniform(0.0, 12.0) as usize);
-    prog.reset(n, 1);
+    prog.reset(n);
     let term = Affine::term;
     for i in 0..n {
         prog.add_quadratic_cost(i, rng.uniform(1e-3, 2.0));
@@ -268,7 +268,8 @@ fn warm_starts_agree_with_cold_starts() {
             check(&mut warm, &prog, &label, &mut worst);
         }
     }
-    let (starts, restarts) = warm.warm_counts();
+    let c = warm.counters().ipm;
+    let (starts, restarts) = (c.warm_starts, c.warm_restarts);
     println!("random chains: {starts} warm starts, {restarts} restarted cold, objectives within {worst:.1e}");
     // Chains of infeasible programs (about 40 %) never warm-start.
     assert!(starts >= 400, "{starts} warm starts");
@@ -283,8 +284,8 @@ fn warm_starts_agree_with_cold_starts() {
             let d = check(&mut warm, prog, &format!("{file} program {k}"), &mut worst);
             far += usize::from(d.is_some_and(|d| d > 1e-6));
         }
-        let (starts, restarts) = warm.warm_counts();
-        let (_, _, hot) = warm.polish_counts();
+        let c = warm.counters().ipm;
+        let (starts, restarts, hot) = (c.warm_starts, c.warm_restarts, c.hot_starts);
         println!(
             "{file}: {} programs, {starts} warm starts ({hot} solved by the first polish), \
              {restarts} restarted cold, objectives within {worst:.1e}, {far} solutions more than \
@@ -311,7 +312,7 @@ fn predicted_active_rows_follow_a_moving_boundary() {
     const N: usize = 40;
     let build = |prog: &mut ConicProgram, t: f64| {
         // Variables: u_0..u_{N−1}, then x_1..x_N.
-        prog.reset(2 * N, 1);
+        prog.reset(2 * N);
         for k in 0..N {
             prog.add_quadratic_cost(k, 1.0);
             prog.add_linear_cost(k, -(2.0 - 0.35 * (k as f64 - t)));
@@ -350,9 +351,9 @@ fn predicted_active_rows_follow_a_moving_boundary() {
             let d = distance(&a.z, &b.z);
             assert!(d <= 1e-8, "predict {predict}, step {step}: {d:.1e}");
         }
-        let (whole, partial) = warm.factor_counts();
-        let (predicted, misses) = warm.prediction_counts();
-        let (_, _, hot) = warm.polish_counts();
+        let c = warm.counters().ipm;
+        let (whole, partial) = (c.factorizations, c.partial_factorizations);
+        let (predicted, misses, hot) = (c.predicted, c.prediction_misses, c.hot_starts);
         println!(
             "moving boundary, prediction {predict}: {whole} + {partial} factorizations, \
              {hot} of {} steps solved by the first polish, {predicted} rows predicted, \
@@ -801,7 +802,7 @@ fn mpc_solutions_agree_with_clarabel_at_its_closest() {
             let Some(ours) = snap.solve_ipm(&quiet_settings()) else {
                 continue;
             };
-            let polished = snap.polish_counts().1 > 0;
+            let polished = snap.counters().ipm.polished > 0;
             let theirs = prog.snapshot().solve_clarabel(clarabel_reference(1e-14));
             if !(ours.is_solved() && theirs.is_solved()) {
                 assert_eq!(
@@ -905,7 +906,7 @@ fn polished_random_programs_are_exact() {
             continue;
         };
         solver.load(&prog);
-        let before = solver.polish_counts().1;
+        let before = solver.counters().ipm.polished;
         let Some(b) = solver.solve_ipm(&quiet_settings()) else {
             continue;
         };
@@ -915,7 +916,7 @@ fn polished_random_programs_are_exact() {
             .solve_ipm(&quiet_settings())
             .expect("decided with the polish");
         checked += 1;
-        if solver.polish_counts().1 > before {
+        if solver.counters().ipm.polished > before {
             worst = worst.max(distance(&b.z, &exact));
         } else {
             not_polished += 1;
@@ -925,7 +926,8 @@ fn polished_random_programs_are_exact() {
         }
         unpolished_worst = unpolished_worst.max(distance(&c.z, &exact));
     }
-    let (tried, taken, _) = solver.polish_counts();
+    let c = solver.counters().ipm;
+    let (tried, taken) = (c.polishes, c.polished);
     println!(
         "random programs: {checked} with an exact optimum, {at_boundary} of them with an active \
          cone; polished ones within {worst:.1e} of it (the interior point alone \

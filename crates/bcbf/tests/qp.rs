@@ -1,4 +1,4 @@
-//! The dense active-set solver of the filter QP ([`bcbf::qp`]) against Clarabel at tight tolerances
+//! The dense active-set solver of the filter QP ([`bcbf::solver::active_set`]) against Clarabel at tight tolerances
 //! on 10,000 random problems (2–6 inputs, up to 300 rows, random SPD `Q`, boxes, rows of mixed
 //! scales, duplicated and contradicting rows): the same verdict on every problem, the same
 //! minimizer within 1e-7 where solved, every row satisfied to 1e-8 — and, apart from that, a few

@@ -7,7 +7,6 @@
 //! that generate it, and the sensitivities `S_k = ∂x_k/∂x_0` the filter needs.
 
 mod brake;
-pub mod conic;
 mod feedback;
 mod mpc;
 

@@ -1,5 +1,5 @@
 //! The MPC backup of one Eventually part (17), (19), docs/method.md, solved by sequential convex
-//! programming with Clarabel.
+//! programming, each convex subproblem a [`ConicProgram`] ([`crate::solver`]).
 //!
 //! Decision variables: `π_0..π_{K−1}`, `x_1..x_K` and epigraph variables `s_1..s_K` with
 //! `s_k ≤ h_μ(x_k)` for every predicate `μ` of `ψ_i` (so `s_k ≤ min_μ h_μ(x_k)`, the exact robustness).
@@ -19,7 +19,7 @@
 //!
 //! `h_ψ` and `h_G` are the smooth values the filter uses, so that the MPC certifies exactly what the
 //! filter's rows then keep. Where a constraint involves one ball or half-plane it is modelled as in
-//! [`conic`](super::conic): the concave part exactly, the convex part (an obstacle) linearized around
+//! [`convex_model`]: the concave part exactly, the convex part (an obstacle) linearized around
 //! the previous plan, a lower bound, so the iterate satisfies the true constraint. Conjunctions and
 //! boxes are linearized around the previous plan. Every constraint with a linearized term carries a
 //! penalized slack, and a plan is accepted only when all slacks vanish. When no plan reaches the
@@ -29,16 +29,19 @@
 //! The number of stages `K` is fixed and the stage length is `Δ = H(t)/K`, which keeps the problem's
 //! structure fixed as the horizon contracts.
 
-use super::conic::{
-    linear_model, quiet_settings, Affine, ConeMark, ConicProgram, NodeState, PredicateTerm,
-};
+mod convex_model;
+
 use super::{BackupPlan, Schedule};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::sensitivity::{rollout_closed_loop, stage_jacobians, RolloutWork};
 use crate::settings::{InputBounds, Settings};
+use crate::solver::{quiet_settings, Affine, ConeMark, ConicProgram};
 use crate::spec::{Predicate, Shape, StateFormula};
-use clarabel::solver::{DefaultSettings, SolverStatus};
+use clarabel::solver::DefaultSettings;
+use convex_model::{
+    has_linearized_term, linear_model, ConvexModel, NodeComponent, NodeState, PredicateTerm,
+};
 use nalgebra::DMatrix;
 
 /// Weight of the small quadratic regularization on inputs and epigraph variables, which makes the
@@ -206,6 +209,8 @@ pub struct MpcBackup {
     target: StateFormula,
     settings: Settings,
     program: ConicProgram,
+    /// The predicates' convex models, which write the program's constraints.
+    model: ConvexModel,
     /// The conic solvers' settings ([`quiet_settings`]), built once.
     conic_settings: DefaultSettings<f64>,
     /// The last subproblem's primal solution.
@@ -254,6 +259,7 @@ impl MpcBackup {
                 program.set_warm_start(true);
                 program
             },
+            model: ConvexModel::new(n),
             conic_settings: quiet_settings(),
             solution: Vec::new(),
             plan: BackupPlan::new(n, m, k),
@@ -289,7 +295,7 @@ impl MpcBackup {
     }
 
     /// The convex program of the last subproblem, with its solver's counters
-    /// ([`ConicProgram::factor_counts`], [`ConicProgram::polish_counts`], …).
+    /// ([`ConicProgram::counters`]).
     pub fn program(&self) -> &ConicProgram {
         &self.program
     }
@@ -592,11 +598,11 @@ impl MpcBackup {
             ..
         } = *p;
         let certifiable = self.build(p);
-        let (status, _) = self
+        let solved = self
             .program
-            .solve_into(&self.conic_settings, &mut self.solution);
+            .solve_into(&self.conic_settings, &mut self.solution)
+            .is_solved();
         let z = &self.solution;
-        let solved = matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved);
         if !solved || z.iter().any(|v| !v.is_finite()) {
             return None;
         }
@@ -661,7 +667,8 @@ impl MpcBackup {
         };
         let lin = &self.iterate;
         let prog = &mut self.program;
-        prog.reset(n_var, n);
+        let model = &mut self.model;
+        prog.reset(n_var);
         self.slacks.clear();
         self.linearized.clear();
         // Linear dynamics are exact; a trust region means expression predicates, whose
@@ -782,8 +789,8 @@ impl MpcBackup {
                 };
                 let rest = Affine::term(off_s + k - 1, -1.0);
                 let from = prog.mark();
-                prog.predicate_constraint(&[term], rest);
-                if ConicProgram::has_linearized_term(&[term]) {
+                model.predicate_constraint(prog, &[term], rest);
+                if has_linearized_term(&[term]) {
                     linearized.push((from, prog.mark()));
                 }
             }
@@ -800,7 +807,8 @@ impl MpcBackup {
                     linearize_at: lin.state(k_stages),
                 };
                 let span = if self.soft_terminal {
-                    let (_, from, to) = prog.soft_predicate_constraint(
+                    let (_, from, to) = model.soft_predicate_constraint(
+                        prog,
                         &[term],
                         Affine::default(),
                         TERMINAL_SLACK_WEIGHT,
@@ -808,10 +816,10 @@ impl MpcBackup {
                     (from, to)
                 } else {
                     let from = prog.mark();
-                    prog.predicate_constraint(&[term], Affine::constant(0.0));
+                    model.predicate_constraint(prog, &[term], Affine::constant(0.0));
                     (from, prog.mark())
                 };
-                if ConicProgram::has_linearized_term(&[term]) {
+                if has_linearized_term(&[term]) {
                     linearized.push(span);
                 }
             }
@@ -860,7 +868,7 @@ impl MpcBackup {
                                 linearize_at: lin.state(k - 1),
                             };
                             constrain(
-                                prog,
+                                (prog, model),
                                 (slacks, linearized),
                                 relax,
                                 &[now, before],
@@ -868,7 +876,7 @@ impl MpcBackup {
                             );
                         } else {
                             constrain(
-                                prog,
+                                (prog, model),
                                 (slacks, linearized),
                                 relax,
                                 &[now],
@@ -908,21 +916,21 @@ impl MpcBackup {
 /// recorded in `slacks`, and its span in `linearized` (or left out when `relax`); exact ones stay
 /// hard.
 fn constrain(
-    prog: &mut ConicProgram,
+    (prog, model): (&mut ConicProgram, &mut ConvexModel),
     (slacks, linearized): (&mut Vec<usize>, &mut Vec<(ConeMark, ConeMark)>),
     relax: bool,
     terms: &[PredicateTerm<'_>],
     rest: Affine,
 ) {
-    if ConicProgram::has_linearized_term(terms) {
+    if has_linearized_term(terms) {
         if relax {
             return;
         }
-        let (slack, from, to) = prog.soft_predicate_constraint(terms, rest, SLACK_WEIGHT);
+        let (slack, from, to) = model.soft_predicate_constraint(prog, terms, rest, SLACK_WEIGHT);
         slacks.push(slack);
         linearized.push((from, to));
     } else {
-        prog.predicate_constraint(terms, rest);
+        model.predicate_constraint(prog, terms, rest);
     }
 }
 
