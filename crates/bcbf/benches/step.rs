@@ -17,7 +17,6 @@
 //!
 //! Run with `cargo bench -p bcbf --bench step`; see BENCHMARKS.md for the figures.
 
-use bcbf::backup::conic::{with_solver, ConicSolver};
 use bcbf::backup::{BackupPlan, MpcBackup, Schedule};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
@@ -26,6 +25,7 @@ use bcbf::scenario::Scenario;
 use bcbf::sensitivity::RolloutWork;
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::sim::{simulate, Reference, Sinusoid};
+use bcbf::solver::{with_solver, ConicSolver};
 use bcbf::spec::{Predicate, Task};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::hint::black_box;
@@ -299,7 +299,11 @@ fn nonlinear(c: &mut Criterion) {
         .simulate(&mut scenario.filter().expect("a valid filter"))
         .expect("the run completes");
     let start = text.find("[model]").expect("a [model] table");
-    let end = start + 1 + text[start + 1..].find("\n[").expect("a table after [model]");
+    let end = start
+        + 1
+        + text[start + 1..]
+            .find("\n[")
+            .expect("a table after [model]");
     let expression_text = format!("{}{UNICYCLE_EXPRESSION}\n{}", &text[..start], &text[end..]);
     let expression = Scenario::from_toml::<&str>(&expression_text, path, &[])
         .expect("a valid expression scenario");
