@@ -8,7 +8,7 @@
 //! Run with `cargo bench -p bcbf --bench conic`; see BENCHMARKS.md for the figures.
 
 use bcbf::scenario::Scenario;
-use bcbf::solver::{quiet_settings, record_programs, ConicProgram, ConicSolver};
+use bcbf::solver::{quiet_settings, ConicProgram, ConicSolver, ProgramRecorder};
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use std::path::Path;
@@ -19,12 +19,12 @@ fn paper_programs() -> Vec<ConicProgram> {
     let text = std::fs::read_to_string(&path).expect("the paper scenario");
     let scenario = Scenario::from_toml::<&str>(&text, "paper.toml", &[]).expect("valid");
     let mut filter = scenario.filter().expect("a valid filter");
-    let (_, programs) = record_programs(|| {
-        scenario
-            .simulate(&mut filter)
-            .expect("the paper run completes")
-    });
-    programs
+    let recorder = ProgramRecorder::new();
+    filter.observe_solves(recorder.clone());
+    scenario
+        .simulate(&mut filter)
+        .expect("the paper run completes");
+    recorder.take()
 }
 
 fn bench(c: &mut Criterion) {

@@ -10,7 +10,7 @@
 //! included where the window has them). At the end of the window the filter is rebuilt, untimed.
 //!
 //! `paper/step` uses the default conic solver (the structured interior point, `ConicSolver::Ipm`);
-//! `paper/step_clarabel` replays the same steps with Clarabel alone. `nonlinear/unicycle_step`
+//! `paper/step_clarabel` replays the same steps with Clarabel alone (`controller.solver.conic`). `nonlinear/unicycle_step`
 //! replays `scenarios/unicycle.toml` (the kinematic unicycle, RK4 with dual-number Jacobians).
 //!
 //! Run with `cargo bench -p bcbf --bench step`; see BENCHMARKS.md for the figures.
@@ -18,12 +18,12 @@
 use bcbf::backup::{BackupPlan, MpcBackup, Schedule};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
-use bcbf::filter::{FilterQp, QpSolver, SafetyFilter};
+use bcbf::filter::{FilterQp, SafetyFilter};
 use bcbf::scenario::Scenario;
 use bcbf::sensitivity::RolloutWork;
-use bcbf::settings::{InputBounds, Settings};
+use bcbf::settings::{InputBounds, Settings, SolverSettings};
 use bcbf::sim::{simulate, Reference, Sinusoid};
-use bcbf::solver::{with_solver, ConicSolver};
+use bcbf::solver::{ConicSolver, QpSolver};
 use bcbf::spec::{Predicate, Task};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use std::hint::black_box;
@@ -82,10 +82,19 @@ impl Case {
     }
 
     fn filter(&self) -> SafetyFilter {
+        self.filter_with(&self.settings.solver)
+    }
+
+    /// The case's filter with other solvers.
+    fn filter_with(&self, solver: &SolverSettings) -> SafetyFilter {
+        let settings = Settings {
+            solver: solver.clone(),
+            ..self.settings.clone()
+        };
         SafetyFilter::new(
             &self.plant,
             self.task.clone(),
-            self.settings.clone(),
+            settings,
             self.bounds.clone(),
         )
         .expect("a valid scenario")
@@ -111,13 +120,18 @@ impl Case {
 
     /// Total time of `iters` replayed control steps of the whole filter.
     fn time_steps(&self, iters: u64) -> Duration {
-        let mut filter = self.filter();
+        self.time_steps_with(iters, &self.settings.solver)
+    }
+
+    /// [`Case::time_steps`] with other solvers, on the same recorded control instants.
+    fn time_steps_with(&self, iters: u64, solver: &SolverSettings) -> Duration {
+        let mut filter = self.filter_with(solver);
         let mut u = vec![0.0; 2];
         let mut total = Duration::ZERO;
         let mut i = 0;
         for _ in 0..iters {
             if i == self.steps.len() {
-                filter = self.filter();
+                filter = self.filter_with(solver);
                 i = 0;
             }
             let (t, x, u_ref) = &self.steps[i];
@@ -220,7 +234,11 @@ fn paper(c: &mut Criterion) {
     });
     // The same replay with the MPC's convex subproblems on Clarabel alone.
     c.bench_function("paper/step_clarabel", |b| {
-        b.iter_custom(|iters| with_solver(ConicSolver::Clarabel, || case.time_steps(iters)))
+        let clarabel = SolverSettings {
+            conic: ConicSolver::Clarabel,
+            ..case.settings.solver.clone()
+        };
+        b.iter_custom(|iters| case.time_steps_with(iters, &clarabel))
     });
     bench_backup(c, &case);
     bench_sensitivity(c, &case);

@@ -9,7 +9,8 @@
 //! ```
 //!
 //! `h_G` has no explicit time dependence between window switches, so `∂h_G/∂t = 0`. The QP is solved
-//! with Clarabel; its fallback on infeasibility is in [`crate::fallback`].
+//! by the solver [`SolverSettings::qp`] chooses (the dense active-set solver by default); its
+//! fallback on infeasibility is in [`crate::fallback`].
 
 use crate::backup::{
     target_centre, validate_feedback_parts, BackupPlan, BrakeBackup, EventuallyBackup,
@@ -18,8 +19,8 @@ use crate::backup::{
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::fallback::FallbackCounts;
-use crate::settings::{AlwaysRows, InputBounds, Settings, SettingsError};
-use crate::solver::{ActiveSetQp, DenseQpStatus};
+use crate::settings::{AlwaysRows, InputBounds, Settings, SettingsError, SolverSettings};
+use crate::solver::{ActiveSetQp, DenseQpStatus, QpSolver, SolveObserver};
 use crate::spec::{Task, Temporal};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -65,28 +66,6 @@ impl QpStatus {
     }
 }
 
-/// Which solver the filter QP uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum QpSolver {
-    /// The dense dual active-set solver [`crate::solver::ActiveSetQp`] (the default): exact to
-    /// rounding, allocation-free after the first solves.
-    #[default]
-    ActiveSet,
-    /// Clarabel's interior point, built per solve (the reference the active-set solver is
-    /// validated against).
-    Clarabel,
-}
-
-impl QpSolver {
-    /// A short name for files and benchmarks.
-    pub fn name(&self) -> &'static str {
-        match self {
-            QpSolver::ActiveSet => "active_set",
-            QpSolver::Clarabel => "clarabel",
-        }
-    }
-}
-
 /// The filter QP: `min (u − u_ref)ᵀ Q (u − u_ref)` s.t. `aᵣ · u ≥ bᵣ` and `u ∈ U`.
 #[derive(Debug, Clone)]
 pub struct FilterQp {
@@ -96,6 +75,8 @@ pub struct FilterQp {
     b: Vec<f64>,
     kinds: Vec<RowKind>,
     solver: QpSolver,
+    /// Clarabel's settings, when it solves the QP.
+    clarabel: DefaultSettings<f64>,
     dense: ActiveSetQp,
 }
 
@@ -113,8 +94,15 @@ impl FilterQp {
             b: Vec::new(),
             kinds: Vec::new(),
             solver: QpSolver::default(),
+            clarabel: SolverSettings::default().qp_settings(),
             dense,
         }
+    }
+
+    /// Takes the solver and Clarabel's tolerance from `options`.
+    pub fn configure(&mut self, options: &SolverSettings) {
+        self.solver = options.qp;
+        self.clarabel = options.qp_settings();
     }
 
     /// Chooses the solver.
@@ -161,7 +149,7 @@ impl FilterQp {
     pub fn solve(&mut self, u_ref: &[f64], bounds: &InputBounds, u: &mut [f64]) -> QpStatus {
         match self.solver {
             QpSolver::ActiveSet => self.solve_active_set(u_ref, bounds, u),
-            QpSolver::Clarabel => self.solve_clarabel(u_ref, bounds, u, clarabel_settings()),
+            QpSolver::Clarabel => self.solve_clarabel(u_ref, bounds, u, self.clarabel.clone()),
         }
     }
 
@@ -258,14 +246,6 @@ impl FilterQp {
             }
             _ => QpStatus::SolverFailure,
         }
-    }
-}
-
-/// Clarabel's settings for the filter QP: quiet, default tolerances.
-pub fn clarabel_settings() -> DefaultSettings<f64> {
-    DefaultSettings {
-        verbose: false,
-        ..DefaultSettings::default()
     }
 }
 
@@ -492,10 +472,12 @@ impl SafetyFilter {
         }
         let always = AlwaysSet::new(&task, settings.kappa, settings.gamma_always, n);
         let brake = BrakeBackup::new(settings.brake_horizon, settings.brake_stages, n, m);
+        let mut qp = FilterQp::new(settings.q.clone());
+        qp.configure(&settings.solver);
         Ok(SafetyFilter {
             satisfied: vec![false; task.parts().len()],
             rows: RowBuilder {
-                qp: FilterQp::new(settings.q.clone()),
+                qp,
                 f: vec![0.0; n],
                 g: DMatrix::zeros(n, m),
                 grad: vec![0.0; n],
@@ -531,6 +513,15 @@ impl SafetyFilter {
     /// [`EventuallyBackup::kind`]).
     pub fn backups(&self) -> &[EventuallyBackup] {
         &self.mpcs
+    }
+
+    /// Installs a clone of `observer` on every MPC backup's convex program: it sees each
+    /// subproblem before it is solved, in the order of the solves (to record them with a
+    /// [`crate::solver::ProgramRecorder`], for instance). Feedback backups solve no program.
+    pub fn observe_solves<O: SolveObserver + Clone + 'static>(&mut self, observer: O) {
+        for backup in &mut self.mpcs {
+            backup.set_solve_observer(Box::new(observer.clone()));
+        }
     }
 
     /// The filter QP of the last step, with its rows (21a), (21b).

@@ -8,7 +8,7 @@
 //! messages that name the field.
 
 use crate::dynamics::{DoubleIntegrator, Plant};
-use crate::settings::{AlwaysRows, InputBounds, Settings};
+use crate::settings::{AlwaysRows, InputBounds, Settings, SolverSettings};
 use crate::sim::{Reference, Sinusoid};
 use crate::spec::{Predicate, Shape, Side, StateFormula, Task, Temporal};
 use nalgebra::DMatrix;
@@ -468,6 +468,71 @@ pub struct ControllerFile {
     /// Eventually parts (1-based) whose backup is the feedback backup; default none (all MPC).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub feedback_parts: Vec<usize>,
+    /// `[controller.solver]`.
+    pub solver: SolverFile,
+}
+
+/// `[controller.solver]`, mirroring [`SolverSettings`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverFile {
+    /// The MPC's conic solver: `ipm` or `clarabel`.
+    pub conic: String,
+    /// The filter QP's solver: `active_set` or `clarabel`.
+    pub qp: String,
+    /// The structured solver's polish.
+    pub polish: bool,
+    /// The structured solver's warm start.
+    pub warm_start: bool,
+    /// The MPC's conic tolerance.
+    pub tolerance: f64,
+    /// The MPC's conic iteration limit.
+    pub max_iterations: u32,
+    /// The filter QP's tolerance with Clarabel.
+    pub qp_tolerance: f64,
+}
+
+impl Default for SolverFile {
+    fn default() -> Self {
+        let s = SolverSettings::default();
+        SolverFile {
+            conic: s.conic.name().into(),
+            qp: s.qp.name().into(),
+            polish: s.polish,
+            warm_start: s.warm_start,
+            tolerance: s.tolerance,
+            max_iterations: s.max_iterations,
+            qp_tolerance: s.qp_tolerance,
+        }
+    }
+}
+
+/// The solver settings of `[controller.solver]`.
+fn solver_settings_from(f: &SolverFile) -> Result<SolverSettings, crate::settings::SettingsError> {
+    use crate::solver::{ConicSolver, QpSolver};
+    let unknown = |key: &str, expected: &str, got: &str| crate::settings::SettingsError {
+        field: format!("controller.solver.{key}"),
+        message: format!("must be {expected}, got `{got}`"),
+    };
+    let conic = match f.conic.as_str() {
+        "ipm" => ConicSolver::Ipm,
+        "clarabel" => ConicSolver::Clarabel,
+        other => return Err(unknown("conic", "`ipm` or `clarabel`", other)),
+    };
+    let qp = match f.qp.as_str() {
+        "active_set" => QpSolver::ActiveSet,
+        "clarabel" => QpSolver::Clarabel,
+        other => return Err(unknown("qp", "`active_set` or `clarabel`", other)),
+    };
+    Ok(SolverSettings {
+        conic,
+        qp,
+        polish: f.polish,
+        warm_start: f.warm_start,
+        tolerance: f.tolerance,
+        max_iterations: f.max_iterations,
+        qp_tolerance: f.qp_tolerance,
+    })
 }
 
 impl Default for ControllerFile {
@@ -491,6 +556,7 @@ impl Default for ControllerFile {
             brake_stages: s.brake_stages,
             brake_always: s.brake_always,
             feedback_parts: Vec::new(),
+            solver: SolverFile::default(),
         }
     }
 }
@@ -945,6 +1011,7 @@ fn settings_from(
         brake_always: c.brake_always,
         substeps: file.sim.substeps,
         feedback_parts: c.feedback_parts.clone(),
+        solver: solver_settings_from(&c.solver)?,
     };
     settings.validate(m)?;
     Ok(settings)

@@ -1,5 +1,7 @@
 //! Controller settings: every constant the paper leaves open, with documented defaults.
 
+use crate::solver::{ConicSolver, QpSolver};
+use clarabel::solver::DefaultSettings;
 use nalgebra::DMatrix;
 
 /// Errors in settings or input bounds.
@@ -83,6 +85,94 @@ impl InputBounds {
     }
 }
 
+/// The solvers of one filter and their options (`[controller.solver]`). The defaults are the
+/// solvers and tolerances every figure in BENCHMARKS.md was measured with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolverSettings {
+    /// The MPC backups' conic solver (default the structured interior point,
+    /// [`ConicSolver::Ipm`], which hands a solve it cannot decide to Clarabel).
+    pub conic: ConicSolver,
+    /// The filter QP's solver (default the dense active-set solver, [`QpSolver::ActiveSet`]).
+    pub qp: QpSolver,
+    /// Whether the structured solver polishes its solutions on their active rows and cones
+    /// (default true; see docs/method.md).
+    pub polish: bool,
+    /// Whether the structured solver starts each of an MPC backup's subproblems from the previous
+    /// solution of the same structure (default true).
+    pub warm_start: bool,
+    /// Feasibility and duality-gap tolerance (absolute and relative) of the MPC's conic solves,
+    /// either solver (default 1e-9: Clarabel's default 1e-8 left each solver ≈ 1e-6 from the
+    /// converged closed loop, BENCHMARKS.md).
+    pub tolerance: f64,
+    /// Iteration limit of the MPC's conic solves (default 100).
+    pub max_iterations: u32,
+    /// Feasibility and duality-gap tolerance of the filter QP when Clarabel solves it (default
+    /// 1e-8, Clarabel's own; the active-set solver is exact to rounding).
+    pub qp_tolerance: f64,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        SolverSettings {
+            conic: ConicSolver::Ipm,
+            qp: QpSolver::ActiveSet,
+            polish: true,
+            warm_start: true,
+            tolerance: 1e-9,
+            max_iterations: 100,
+            qp_tolerance: 1e-8,
+        }
+    }
+}
+
+impl SolverSettings {
+    /// Checks the tolerances (positive, finite, below 1) and the iteration limit (1 to 10,000).
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        let tolerance = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 && v < 1.0 {
+                Ok(())
+            } else {
+                Err(err(name, format!("must be in (0, 1), got {v}")))
+            }
+        };
+        tolerance("controller.solver.tolerance", self.tolerance)?;
+        tolerance("controller.solver.qp_tolerance", self.qp_tolerance)?;
+        if !(1..=10_000).contains(&self.max_iterations) {
+            return Err(err(
+                "controller.solver.max_iterations",
+                format!("must be between 1 and 10000, got {}", self.max_iterations),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The settings of the MPC's conic solves (both solvers read them): quiet, the gap and
+    /// feasibility tolerances [`SolverSettings::tolerance`], the iteration limit
+    /// [`SolverSettings::max_iterations`], Clarabel's defaults otherwise.
+    pub fn conic_settings(&self) -> DefaultSettings<f64> {
+        DefaultSettings {
+            verbose: false,
+            max_iter: self.max_iterations,
+            tol_gap_abs: self.tolerance,
+            tol_gap_rel: self.tolerance,
+            tol_feas: self.tolerance,
+            ..DefaultSettings::default()
+        }
+    }
+
+    /// Clarabel's settings for the filter QP: quiet, the gap and feasibility tolerances
+    /// [`SolverSettings::qp_tolerance`], Clarabel's defaults otherwise.
+    pub fn qp_settings(&self) -> DefaultSettings<f64> {
+        DefaultSettings {
+            verbose: false,
+            tol_gap_abs: self.qp_tolerance,
+            tol_gap_rel: self.qp_tolerance,
+            tol_feas: self.qp_tolerance,
+            ..DefaultSettings::default()
+        }
+    }
+}
+
 /// Settings of the safety filter and its backups. Defaults are those of `scenarios/paper.toml`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {
@@ -125,6 +215,8 @@ pub struct Settings {
     /// backup instead of the MPC (default none); checked against the task by
     /// [`crate::backup::validate_feedback_parts`].
     pub feedback_parts: Vec<usize>,
+    /// The solvers and their options (defaults: [`SolverSettings::default`]).
+    pub solver: SolverSettings,
 }
 
 impl Settings {
@@ -149,6 +241,7 @@ impl Settings {
             brake_always: false,
             substeps: 10,
             feedback_parts: Vec::new(),
+            solver: SolverSettings::default(),
         }
     }
 
@@ -205,6 +298,6 @@ impl Settings {
         if self.q.clone().cholesky().is_none() {
             return Err(err("controller.q", "must be positive definite"));
         }
-        Ok(())
+        self.solver.validate()
     }
 }

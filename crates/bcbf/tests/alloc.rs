@@ -11,7 +11,6 @@ use bcbf::dynamics::{DoubleIntegrator, Plant};
 use bcbf::filter::{SafetyFilter, StepReport};
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::sim::{Reference, Sinusoid};
-use bcbf::solver::handovers_on_this_thread;
 use bcbf::spec::{Predicate, Task};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -114,8 +113,11 @@ fn paper_task() -> Task {
 }
 
 /// Runs the paper task's 600 control steps (paper reference and bounds) through `step_into` with
-/// one reused report, calling `each(step, allocations, report)` after every step.
-fn step_into_loop(settings: Settings, mut each: impl FnMut(usize, usize, &StepReport)) {
+/// one reused report, calling `each(step, allocations, report, filter)` after every step.
+fn step_into_loop(
+    settings: Settings,
+    mut each: impl FnMut(usize, usize, &StepReport, &SafetyFilter),
+) {
     let plant = DoubleIntegrator::planar();
     let dt = settings.dt;
     let mut filter = SafetyFilter::new(
@@ -133,7 +135,7 @@ fn step_into_loop(settings: Settings, mut each: impl FnMut(usize, usize, &StepRe
         let t = step as f64 * dt;
         reference.eval(t, &x, &mut u_ref);
         let ((), n) = count(|| filter.step_into(&plant, t, &x, &u_ref, &mut u, &mut report));
-        each(step, n, &report);
+        each(step, n, &report, &filter);
         plant.step(&x, &u, dt, &mut next);
         std::mem::swap(&mut x, &mut next);
     }
@@ -149,7 +151,7 @@ fn feedback_backup_path_allocates_nothing() {
         ..Settings::defaults(2)
     };
     let (mut total, mut backup_steps) = (0, 0);
-    step_into_loop(settings, |step, n, report| {
+    step_into_loop(settings, |step, n, report, _| {
         if step >= 10 {
             total += n;
             backup_steps += usize::from(!report.backups.is_empty());
@@ -173,12 +175,12 @@ fn mpc_backup_path_allocates_nothing_after_set_up() {
     let mut allocating = Vec::new();
     // Hand-overs happen only inside `step_into`, so the count after the previous step is the one
     // before this step.
-    let mut handovers = handovers_on_this_thread();
-    step_into_loop(Settings::defaults(2), |step, n, report| {
+    let mut handovers = 0;
+    step_into_loop(Settings::defaults(2), |step, n, report, filter| {
         let now: Vec<usize> = report.backups.iter().map(|b| b.0).collect();
         let set_up = now.iter().any(|part| !parts.contains(part));
-        let handed_over = handovers_on_this_thread() > handovers;
-        handovers = handovers_on_this_thread();
+        let handed_over = handovers_of(filter) > handovers;
+        handovers = handovers_of(filter);
         if set_up || handed_over {
             exempt.push(step);
         } else if n > 0 {
@@ -194,4 +196,12 @@ fn mpc_backup_path_allocates_nothing_after_set_up() {
         allocating.is_empty(),
         "steps that allocated (step, count): {allocating:?}"
     );
+}
+
+/// The solves the structured solver has handed to Clarabel so far, over the filter's MPC backups.
+fn handovers_of(filter: &SafetyFilter) -> usize {
+    (filter.backups().iter())
+        .filter_map(|b| b.as_mpc())
+        .map(|mpc| mpc.program().counters().handed_over)
+        .sum()
 }

@@ -7,8 +7,7 @@
 use bcbf::monitor;
 use bcbf::scenario::Scenario;
 use bcbf::solver::{
-    quiet_settings, record_programs, with_solver, with_tolerance, Affine, ConicProgram,
-    ConicSolution, ConicSolver,
+    quiet_settings, Affine, ConicProgram, ConicSolution, ConicSolver, ProgramRecorder,
 };
 use clarabel::solver::{DefaultSettings, SolverStatus};
 use nalgebra::{DMatrix, DVector};
@@ -377,11 +376,14 @@ fn load(file: &str) -> Scenario {
     Scenario::from_toml::<&str>(&text, file, &[]).unwrap()
 }
 
+/// Every convex subproblem of a shipped scenario's closed loop, in the order of the solves.
 fn scenario_programs(file: &str) -> Vec<ConicProgram> {
     let scenario = load(file);
     let mut filter = scenario.filter().unwrap();
-    let (_, programs) = record_programs(|| scenario.simulate(&mut filter).unwrap());
-    programs
+    let recorder = ProgramRecorder::new();
+    filter.observe_solves(recorder.clone());
+    scenario.simulate(&mut filter).unwrap();
+    recorder.take()
 }
 
 /// Every convex subproblem of every shipped scenario's closed loop: same status whenever the
@@ -437,20 +439,21 @@ fn scenario_subproblems_agree_with_clarabel() {
     }
 }
 
-/// The closed loop of a shipped scenario under one solver: the monitor's verdict and the applied
-/// inputs.
+/// The closed loop of a shipped scenario under one conic solver (`controller.solver.conic`), at
+/// the tolerance `tol` (`controller.solver.tolerance`) if given: the monitor's verdict and the
+/// applied inputs.
 fn closed_loop(
     file: &str,
     solver: ConicSolver,
     tol: Option<f64>,
 ) -> (bcbf::monitor::Verdict, Vec<f64>) {
-    let scenario = load(file);
+    let mut scenario = load(file);
+    scenario.settings.solver.conic = solver;
+    if let Some(tol) = tol {
+        scenario.settings.solver.tolerance = tol;
+    }
     let mut filter = scenario.filter().unwrap();
-    let mut sim = || with_solver(solver, || scenario.simulate(&mut filter).unwrap());
-    let run = match tol {
-        Some(tol) => with_tolerance(tol, sim),
-        None => sim(),
-    };
+    let run = scenario.simulate(&mut filter).unwrap();
     let verdict = monitor::evaluate(&scenario.task, &run.sample_times, &run.samples).unwrap();
     (verdict, run.samples)
 }

@@ -4,8 +4,9 @@
 //! minimizer within 1e-7 where solved, every row satisfied to 1e-8 — and, apart from that, a few
 //! fixed cases (degenerate rows, a vertex, rows that differ only in scale).
 
-use bcbf::filter::{FilterQp, QpSolver, QpStatus, RowKind};
+use bcbf::filter::{FilterQp, QpStatus, RowKind};
 use bcbf::settings::InputBounds;
+use bcbf::solver::QpSolver;
 use clarabel::solver::DefaultSettings;
 use nalgebra::DMatrix;
 

@@ -296,6 +296,14 @@ impl EventuallyBackup {
         }
     }
 
+    /// Installs `observer` on the MPC backup's convex program (see
+    /// [`crate::filter::SafetyFilter::observe_solves`]); a feedback backup solves no program.
+    pub fn set_solve_observer(&mut self, observer: Box<dyn crate::solver::SolveObserver>) {
+        if let Backup::Mpc(b) = &mut self.backup {
+            b.set_solve_observer(observer);
+        }
+    }
+
     /// Forgets the previous plan.
     pub fn reset(&mut self) {
         match &mut self.backup {

@@ -36,7 +36,7 @@ use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::sensitivity::{rollout_closed_loop, stage_jacobians, RolloutWork};
 use crate::settings::{InputBounds, Settings};
-use crate::solver::{quiet_settings, Affine, ConeMark, ConicProgram};
+use crate::solver::{Affine, ConeMark, ConicProgram, SolveObserver};
 use crate::spec::{Predicate, Shape, StateFormula};
 use clarabel::solver::DefaultSettings;
 use convex_model::{
@@ -211,7 +211,8 @@ pub struct MpcBackup {
     program: ConicProgram,
     /// The predicates' convex models, which write the program's constraints.
     model: ConvexModel,
-    /// The conic solvers' settings ([`quiet_settings`]), built once.
+    /// The conic solvers' settings ([`crate::settings::SolverSettings::conic_settings`]), built
+    /// once.
     conic_settings: DefaultSettings<f64>,
     /// The last subproblem's primal solution.
     solution: Vec<f64>,
@@ -256,11 +257,11 @@ impl MpcBackup {
             settings: settings.clone(),
             program: {
                 let mut program = ConicProgram::default();
-                program.set_warm_start(true);
+                program.configure(&settings.solver);
                 program
             },
             model: ConvexModel::new(n),
-            conic_settings: quiet_settings(),
+            conic_settings: settings.solver.conic_settings(),
             solution: Vec::new(),
             plan: BackupPlan::new(n, m, k),
             iterate: BackupPlan::new(n, m, k),
@@ -298,6 +299,11 @@ impl MpcBackup {
     /// ([`ConicProgram::counters`]).
     pub fn program(&self) -> &ConicProgram {
         &self.program
+    }
+
+    /// Installs `observer` on the convex program: it sees each subproblem before it is solved.
+    pub fn set_solve_observer(&mut self, observer: Box<dyn SolveObserver>) {
+        self.program.set_observer(Some(observer));
     }
 
     /// Forgets the previous plan.

@@ -11,21 +11,27 @@
 //!   solve it cannot decide goes to Clarabel, which can also be chosen for every solve
 //!   ([`ConicSolver`]). Each program keeps its solvers' set-up from one solve to the next.
 //!
-//! Neither solver panics or errors on an infeasible problem: the status says what happened, and
-//! the caller applies its fallback.
+//! Which solvers a filter uses, and their tolerances, are its [`SolverSettings`]
+//! (`[controller.solver]` in a scenario file). Neither solver panics or errors on an infeasible
+//! problem: the status says what happened, and the caller applies its fallback. A
+//! [`SolveObserver`] installed on a filter sees every conic program before it is solved (tests and
+//! benchmarks record the MPC's subproblems with a [`ProgramRecorder`]).
 
 pub mod active_set;
 mod clarabel;
 pub mod ipm;
 mod ipm_adapter;
+mod observer;
 mod program;
 mod rows;
 
 pub use active_set::{ActiveSetQp, DenseQpStatus};
 pub use ipm::{FactorSize, IpmCounters};
+pub use observer::{ProgramRecorder, SolveObserver};
 pub use program::{ConeMark, ConicProgram, ConicSolution, SolveInfo};
 pub use rows::{Affine, Terms};
 
+use crate::settings::SolverSettings;
 use ::clarabel::solver::DefaultSettings;
 
 /// Which solver [`ConicProgram::solve`] uses.
@@ -37,6 +43,38 @@ pub enum ConicSolver {
     Ipm,
     /// Clarabel only.
     Clarabel,
+}
+
+impl ConicSolver {
+    /// A short name for files (`ipm`, `clarabel`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            ConicSolver::Ipm => "ipm",
+            ConicSolver::Clarabel => "clarabel",
+        }
+    }
+}
+
+/// Which solver the filter QP uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum QpSolver {
+    /// The dense dual active-set solver [`ActiveSetQp`] (the default): exact to rounding,
+    /// allocation-free after the first solves.
+    #[default]
+    ActiveSet,
+    /// Clarabel's interior point, built per solve (the reference the active-set solver is
+    /// validated against).
+    Clarabel,
+}
+
+impl QpSolver {
+    /// A short name for files and benchmarks (`active_set`, `clarabel`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            QpSolver::ActiveSet => "active_set",
+            QpSolver::Clarabel => "clarabel",
+        }
+    }
 }
 
 /// What a [`ConicProgram`]'s solvers have done over all its solves
@@ -55,56 +93,9 @@ pub struct SolverCounters {
     pub ipm: IpmCounters,
 }
 
-thread_local! {
-    static RECORDING: std::cell::RefCell<Option<Vec<ConicProgram>>> =
-        const { std::cell::RefCell::new(None) };
-    static FORCED: std::cell::Cell<Option<ConicSolver>> = const { std::cell::Cell::new(None) };
-    static TOLERANCE: std::cell::Cell<Option<f64>> = const { std::cell::Cell::new(None) };
-    static HANDED_OVER: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
-}
-
-/// How many solves the structured solver has handed to Clarabel on this thread so far, over every
-/// program (for tests that tell the structured path from the Clarabel fallback).
-pub fn handovers_on_this_thread() -> usize {
-    HANDED_OVER.with(|c| c.get())
-}
-
-/// Runs `f` and returns, with its result, a [`ConicProgram::snapshot`] of every program solved on
-/// this thread meanwhile (for tests and benchmarks that replay the convex subproblems of a run).
-pub fn record_programs<R>(f: impl FnOnce() -> R) -> (R, Vec<ConicProgram>) {
-    let previous = RECORDING.with(|r| r.borrow_mut().replace(Vec::new()));
-    let out = f();
-    let list = RECORDING.with(|r| std::mem::replace(&mut *r.borrow_mut(), previous));
-    (out, list.unwrap_or_default())
-}
-
-/// Runs `f` with every [`ConicProgram::solve`] on this thread using `solver`, whatever the
-/// program's own choice (for comparing whole runs under both solvers).
-pub fn with_solver<R>(solver: ConicSolver, f: impl FnOnce() -> R) -> R {
-    let previous = FORCED.with(|c| c.replace(Some(solver)));
-    let out = f();
-    FORCED.with(|c| c.set(previous));
-    out
-}
-
-/// Runs `f` with every [`ConicProgram::solve`] on this thread stopping at feasibility and gap
-/// tolerances `tol` instead of the caller's (for comparing solvers at matched tight tolerances).
-pub fn with_tolerance<R>(tol: f64, f: impl FnOnce() -> R) -> R {
-    let previous = TOLERANCE.with(|c| c.replace(Some(tol)));
-    let out = f();
-    TOLERANCE.with(|c| c.set(previous));
-    out
-}
-
-/// The MPC's solver settings (both solvers read them): quiet, gap and feasibility tolerances 1e-9
-/// (Clarabel's default 1e-8 left each solver ≈ 1e-6 from the converged closed loop; BENCHMARKS.md).
+/// The MPC's conic solver settings by default (both solvers read them): quiet, gap and
+/// feasibility tolerances 1e-9, at most 100 iterations ([`SolverSettings::conic_settings`] of the
+/// defaults).
 pub fn quiet_settings() -> DefaultSettings<f64> {
-    DefaultSettings {
-        verbose: false,
-        max_iter: 100,
-        tol_gap_abs: 1e-9,
-        tol_gap_rel: 1e-9,
-        tol_feas: 1e-9,
-        ..DefaultSettings::default()
-    }
+    SolverSettings::default().conic_settings()
 }

@@ -8,8 +8,10 @@
 use super::clarabel::SolverCache;
 use super::ipm::FactorSize;
 use super::ipm_adapter::IpmWork;
+use super::observer::{Observer, SolveObserver};
 use super::rows::{Affine, RowPool, SocRows};
 use super::{ConicSolver, SolverCounters};
+use crate::settings::SolverSettings;
 use clarabel::solver::{DefaultSettings, SolverStatus};
 
 /// A position in a program's list of constraints (see [`ConicProgram::mark`]): the constraints
@@ -35,6 +37,8 @@ pub struct ConicProgram {
     /// Whether the structured solver's polish is off (it is on by default).
     pub(super) no_polish: bool,
     pub(super) ipm: IpmWork,
+    /// Sees every program before it is solved (none by default).
+    observer: Observer,
 }
 
 /// The outcome of a conic solve.
@@ -272,6 +276,20 @@ impl ConicProgram {
         self.p_diag.clone_from(&other.p_diag);
     }
 
+    /// Takes the solver, the warm start and the polish from `options` (its tolerances are the
+    /// caller's, [`SolverSettings::conic_settings`]).
+    pub fn configure(&mut self, options: &SolverSettings) {
+        self.set_solver(options.conic);
+        self.set_warm_start(options.warm_start);
+        self.set_polish(options.polish);
+    }
+
+    /// Installs `observer`, which sees this program before each of its solves (or removes the
+    /// observer with `None`).
+    pub fn set_observer(&mut self, observer: Option<Box<dyn SolveObserver>>) {
+        self.observer = Observer(observer);
+    }
+
     /// Chooses the solver of [`ConicProgram::solve`].
     pub fn set_solver(&mut self, solver: ConicSolver) {
         self.solver = solver;
@@ -334,34 +352,19 @@ impl ConicProgram {
     /// this allocates nothing. A solve the structured solver cannot decide (iteration limit,
     /// numerical failure) is handed to Clarabel.
     pub fn solve_into(&mut self, settings: &DefaultSettings<f64>, z: &mut Vec<f64>) -> SolveInfo {
-        let tolerance = super::TOLERANCE.with(|t| t.get());
-        super::RECORDING.with(|r| {
-            if let Some(list) = r.borrow_mut().as_mut() {
-                list.push(self.snapshot());
-            }
-        });
-        let solver = super::FORCED.with(|f| f.get()).unwrap_or(self.solver);
-        if solver == ConicSolver::Ipm {
-            let mut ipm_settings = self.ipm_settings(settings);
-            if let Some(tol) = tolerance {
-                ipm_settings.tol_feas = tol;
-                ipm_settings.tol_gap_abs = tol;
-                ipm_settings.tol_gap_rel = tol;
-            }
+        if let Some(mut observer) = self.observer.0.take() {
+            observer.solving(self);
+            self.observer.0 = Some(observer);
+        }
+        if self.solver == ConicSolver::Ipm {
+            let ipm_settings = self.ipm_settings(settings);
             if let Some((status, iterations)) = self.solve_ipm_into(&ipm_settings, z) {
                 self.ipm.finished += 1;
                 return SolveInfo { status, iterations };
             }
             self.ipm.handed_over += 1;
-            super::HANDED_OVER.with(|c| c.set(c.get() + 1));
         }
-        let mut settings = settings.clone();
-        if let Some(tol) = tolerance {
-            settings.tol_gap_abs = tol;
-            settings.tol_gap_rel = tol;
-            settings.tol_feas = tol;
-        }
-        let sol = self.solve_clarabel(settings);
+        let sol = self.solve_clarabel(settings.clone());
         z.clear();
         z.extend_from_slice(&sol.z);
         SolveInfo {
