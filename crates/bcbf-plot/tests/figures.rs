@@ -2,7 +2,7 @@
 //! model dimension gets its panels, every file is written, the report is self-contained, and a
 //! file that cannot be written is reported without stopping the others.
 
-use bcbf::backup::MpcStatus;
+use bcbf::backup::BackupStatus;
 use bcbf::fallback::FallbackCounts;
 use bcbf::filter::QpStatus;
 use bcbf::monitor::{evaluate, Verdict};
@@ -71,7 +71,7 @@ fn straight_run(
             terminal_h: eventually.iter().map(|&p| (p, 0.5)).collect(),
             backups: eventually
                 .iter()
-                .map(|&p| (p, MpcStatus::Solved { iterations: 1 }))
+                .map(|&p| (p, BackupStatus::Solved { iterations: 1 }))
                 .collect(),
             brake: false,
             qp: QpStatus::Solved,

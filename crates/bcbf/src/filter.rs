@@ -13,8 +13,8 @@
 //! fallback on infeasibility is in [`crate::fallback`].
 
 use crate::backup::{
-    target_centre, validate_feedback_parts, BackupPlan, BrakeBackup, EventuallyBackup,
-    FeedbackBackup, MpcBackup, MpcStatus, Schedule,
+    target_centre, validate_feedback_parts, BackupPlan, BackupStatus, BrakeBackup,
+    EventuallyBackup, FeedbackBackup, MpcBackup, Schedule,
 };
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
@@ -253,7 +253,7 @@ impl FilterQp {
 #[derive(Debug, Clone)]
 pub struct StepReport {
     /// Status of every Eventually backup that ran (MPC or feedback), by task part index.
-    pub backups: Vec<(usize, MpcStatus)>,
+    pub backups: Vec<(usize, BackupStatus)>,
     /// Whether the braking safety backup was used.
     pub brake: bool,
     /// The filter QP's status.
@@ -342,13 +342,23 @@ pub enum FilterError {
     },
 }
 
+/// The backup whose plan a step's rows (21b) follow.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RowSource {
+    /// The braking safety backup.
+    Brake,
+    /// The Eventually backup at this index of the filter's list.
+    Eventually(usize),
+}
+
 /// The backup-CBF safety filter for one task: backups, their buffers and the QP, built once.
 pub struct SafetyFilter {
     settings: Settings,
     bounds: InputBounds,
     task: Task,
     always: AlwaysSet,
-    mpcs: Vec<EventuallyBackup>,
+    /// One backup per Eventually part, MPC or feedback, in task order.
+    eventually: Vec<EventuallyBackup>,
     brake: BrakeBackup,
     satisfied: Vec<bool>,
     rows: RowBuilder,
@@ -426,7 +436,7 @@ impl SafetyFilter {
             });
         }
         validate_feedback_parts(plant, &task, &settings, &bounds)?;
-        let mut mpcs = Vec::new();
+        let mut eventually = Vec::new();
         for i in task.eventually_indices() {
             let part = &task.parts()[i];
             let schedule = Schedule::new(
@@ -468,7 +478,7 @@ impl SafetyFilter {
                     m,
                 ))
             };
-            mpcs.push(backup);
+            eventually.push(backup);
         }
         let always = AlwaysSet::new(&task, settings.kappa, settings.gamma_always, n);
         let brake = BrakeBackup::new(settings.brake_horizon, settings.brake_stages, n, m);
@@ -489,7 +499,7 @@ impl SafetyFilter {
             bounds,
             task,
             always,
-            mpcs,
+            eventually,
             brake,
         })
     }
@@ -512,14 +522,14 @@ impl SafetyFilter {
     /// The backups, one per Eventually part, in task order (MPC or feedback, see
     /// [`EventuallyBackup::kind`]).
     pub fn backups(&self) -> &[EventuallyBackup] {
-        &self.mpcs
+        &self.eventually
     }
 
     /// Installs a clone of `observer` on every MPC backup's convex program: it sees each
     /// subproblem before it is solved, in the order of the solves (to record them with a
     /// [`crate::solver::ProgramRecorder`], for instance). Feedback backups solve no program.
     pub fn observe_solves<O: SolveObserver + Clone + 'static>(&mut self, observer: O) {
-        for backup in &mut self.mpcs {
+        for backup in &mut self.eventually {
             backup.set_solve_observer(Box::new(observer.clone()));
         }
     }
@@ -575,23 +585,23 @@ impl SafetyFilter {
         self.update_reached(t, x);
         report.clear();
         // Backups (17)–(19) and their sensitivities.
-        for k in 0..self.mpcs.len() {
-            if !self.is_running(&self.mpcs[k], t) {
-                self.mpcs[k].reset();
+        for k in 0..self.eventually.len() {
+            if !self.is_running(&self.eventually[k], t) {
+                self.eventually[k].reset();
                 continue;
             }
-            let status = self.mpcs[k].solve(plant, x, t, &self.always, &self.bounds);
+            let status = self.eventually[k].solve(plant, x, t, &self.always, &self.bounds);
             match status {
-                MpcStatus::ShiftedPrevious => report.events.backup_infeasible += 1,
-                MpcStatus::Recovery { .. } => report.events.backup_recovery += 1,
-                MpcStatus::Infeasible => report.events.backup_start_infeasible += 1,
-                MpcStatus::NotConverged { .. } => report.events.scp_not_converged += 1,
+                BackupStatus::ShiftedPrevious => report.events.backup_infeasible += 1,
+                BackupStatus::Recovery { .. } => report.events.backup_recovery += 1,
+                BackupStatus::Infeasible => report.events.backup_start_infeasible += 1,
+                BackupStatus::NotConverged { .. } => report.events.scp_not_converged += 1,
                 _ => {}
             }
-            report.backups.push((self.mpcs[k].part, status));
+            report.backups.push((self.eventually[k].part, status));
         }
         let any_plan = self
-            .mpcs
+            .eventually
             .iter()
             .any(|b| b.plan().is_some() && self.is_running(b, t));
         if (!any_plan || self.settings.brake_always)
@@ -609,16 +619,16 @@ impl SafetyFilter {
         self.rows.qp.clear();
         plant.drift(x, &mut self.rows.f);
         plant.input_matrix(x, &mut self.rows.g);
-        for k in 0..self.mpcs.len() {
-            if !self.is_running(&self.mpcs[k], t) || self.mpcs[k].plan().is_none() {
+        for k in 0..self.eventually.len() {
+            if !self.is_running(&self.eventually[k], t) || self.eventually[k].plan().is_none() {
                 continue;
             }
             let h = self.eventually_row(k, &mut report.events);
-            report.terminal_h.push((self.mpcs[k].part, h));
-            self.always_rows(k, &mut report.events);
+            report.terminal_h.push((self.eventually[k].part, h));
+            self.always_rows(RowSource::Eventually(k), &mut report.events);
         }
         if report.brake {
-            self.always_rows(usize::MAX, &mut report.events);
+            self.always_rows(RowSource::Brake, &mut report.events);
         }
         report.rows = self.rows.qp.rows();
         report.qp = self.rows.qp.solve(u_ref, &self.bounds, u);
@@ -642,7 +652,7 @@ impl SafetyFilter {
 
     /// Adds (21a) for backup `k`; returns `h_ψ(x_K)`.
     fn eventually_row(&mut self, k: usize, events: &mut FallbackCounts) -> f64 {
-        let backup = &self.mpcs[k];
+        let backup = &self.eventually[k];
         let plan = backup.plan().expect("checked by the caller");
         let rows = &mut self.rows;
         let h = backup.target().smooth_value(
@@ -669,13 +679,14 @@ impl SafetyFilter {
         h
     }
 
-    /// Adds (21b) along backup `k` (`usize::MAX` for the braking backup).
-    fn always_rows(&mut self, k: usize, events: &mut FallbackCounts) {
-        let (plan, part) = if k == usize::MAX {
-            (self.brake.plan(), None)
-        } else {
-            let b = &self.mpcs[k];
-            (b.plan().expect("checked by the caller"), Some(b.part))
+    /// Adds (21b) along the plan of `source`.
+    fn always_rows(&mut self, source: RowSource, events: &mut FallbackCounts) {
+        let (plan, part) = match source {
+            RowSource::Brake => (self.brake.plan(), None),
+            RowSource::Eventually(k) => {
+                let b = &self.eventually[k];
+                (b.plan().expect("checked by the caller"), Some(b.part))
+            }
         };
         let last = match self.settings.always_rows {
             AlwaysRows::AllStages => plan.stages(),
@@ -714,7 +725,7 @@ impl SafetyFilter {
         u: &mut [f64],
     ) {
         let urgent = self
-            .mpcs
+            .eventually
             .iter()
             .filter(|b| self.is_running(b, t))
             .filter_map(|b| b.plan().map(|p| (b.schedule.b, p)))

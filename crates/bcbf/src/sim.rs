@@ -3,7 +3,7 @@
 //! without one). Every substep state is kept for the monitor; every control step is recorded with
 //! its input, reference, active parts, `h` values, solver statuses and phase timings.
 
-use crate::backup::MpcStatus;
+use crate::backup::BackupStatus;
 use crate::dynamics::Plant;
 use crate::fallback::FallbackCounts;
 use crate::filter::{QpStatus, SafetyFilter};
@@ -75,7 +75,7 @@ pub struct StepRecord {
     /// Terminal `h_ψ(x_K)` of each Eventually backup with a plan.
     pub terminal_h: Vec<(usize, f64)>,
     /// MPC status of each Eventually backup that ran.
-    pub backups: Vec<(usize, MpcStatus)>,
+    pub backups: Vec<(usize, BackupStatus)>,
     /// Whether the braking backup was used.
     pub brake: bool,
     /// Filter QP status.

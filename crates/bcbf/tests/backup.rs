@@ -3,7 +3,7 @@
 //! their inputs) and its infeasible/expired outcomes, the shifted-plan fallback and the braking
 //! backup.
 
-use bcbf::backup::{BackupPlan, BrakeBackup, MpcBackup, MpcStatus, Schedule};
+use bcbf::backup::{BackupPlan, BackupStatus, BrakeBackup, MpcBackup, Schedule};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
 use bcbf::sensitivity::{rollout_open_loop, stage_length_sensitivity, RolloutWork};
@@ -63,9 +63,9 @@ fn target_h(x: &[f64]) -> f64 {
 
 /// The horizon a plan of this status has: `H(t) = min(T, b − t)`, or `b − t` for a recovery plan,
 /// which aims at the deadline itself. A recovery plan need not reach the target.
-fn plan_horizon(backup: &MpcBackup, status: MpcStatus, t: f64) -> (f64, bool) {
+fn plan_horizon(backup: &MpcBackup, status: BackupStatus, t: f64) -> (f64, bool) {
     match status {
-        MpcStatus::Recovery { .. } => (backup.schedule.b - t, false),
+        BackupStatus::Recovery { .. } => (backup.schedule.b - t, false),
         _ => (backup.schedule.backup_horizon(t), true),
     }
 }
@@ -205,7 +205,7 @@ proptest! {
         let bounds = InputBounds::symmetric(2, 5.0);
         let mut backup = mpc(&s);
         let status = backup.solve(&s.plant, &x, t, &s.always, &bounds);
-        prop_assert!(!matches!(status, MpcStatus::Expired | MpcStatus::ShiftedPrevious), "{status:?}");
+        prop_assert!(!matches!(status, BackupStatus::Expired | BackupStatus::ShiftedPrevious), "{status:?}");
         prop_assert_eq!(status.has_plan(), backup.plan().is_some());
         if let Some(plan) = backup.plan() {
             check_plan(&s, plan, t, &x, &bounds, plan_horizon(&backup, status, t))?;
@@ -257,7 +257,7 @@ fn mpc_solves_the_paper_start() {
     assert!(
         matches!(
             status,
-            MpcStatus::Solved { .. } | MpcStatus::NotConverged { .. }
+            BackupStatus::Solved { .. } | BackupStatus::NotConverged { .. }
         ),
         "{status:?}"
     );
@@ -265,7 +265,7 @@ fn mpc_solves_the_paper_start() {
     assert!(target_h(plan.terminal()) >= -1e-6);
     assert_eq!(
         status.name(),
-        if matches!(status, MpcStatus::Solved { .. }) {
+        if matches!(status, BackupStatus::Solved { .. }) {
             "solved"
         } else {
             "not_converged"
@@ -291,7 +291,7 @@ fn certified_plans_are_fixed_points() {
         let mut backup = mpc(&s);
         let first = backup.solve(&s.plant, &x, t, &s.always, &bounds);
         assert!(
-            matches!(first, MpcStatus::Solved { .. }),
+            matches!(first, BackupStatus::Solved { .. }),
             "x = {x:?}: {first:?}"
         );
         if !clear {
@@ -300,10 +300,10 @@ fn certified_plans_are_fixed_points() {
         let before = backup.plan().unwrap().clone();
         let again = backup.solve(&s.plant, &x, t, &s.always, &bounds);
         if clear {
-            assert_eq!(again, MpcStatus::Solved { iterations: 1 }, "x = {x:?}");
+            assert_eq!(again, BackupStatus::Solved { iterations: 1 }, "x = {x:?}");
         } else {
             assert!(
-                matches!(again, MpcStatus::Solved { .. }),
+                matches!(again, BackupStatus::Solved { .. }),
                 "x = {x:?}: {again:?}"
             );
         }
@@ -348,7 +348,10 @@ fn unreachable_target_is_infeasible_never_panics() {
     // No plan reaches the target and there is no previous plan: a recovery plan, which keeps the
     // obstacle and comes as close to the target as it can by the deadline b = 3 itself.
     let status = backup.solve(&s.plant, &[0.0; 4], 0.0, &s.always, &tight);
-    assert!(matches!(status, MpcStatus::Recovery { .. }), "{status:?}");
+    assert!(
+        matches!(status, BackupStatus::Recovery { .. }),
+        "{status:?}"
+    );
     assert_eq!(status.name(), "recovery");
     let plan = backup.plan().expect("a recovery plan");
     assert!(
@@ -374,7 +377,7 @@ fn unreachable_target_is_infeasible_never_panics() {
     backup.reset();
     let inside = [5.0, 2.0, 0.0, 0.0];
     let status = backup.solve(&s.plant, &inside, 0.0, &s.always, &tight);
-    assert_eq!(status, MpcStatus::Infeasible);
+    assert_eq!(status, BackupStatus::Infeasible);
     assert!(!status.has_plan());
     assert!(backup.plan().is_none());
     assert_eq!(status.name(), "infeasible");
@@ -388,7 +391,7 @@ fn unreachable_target_is_infeasible_never_panics() {
     let prev = backup.plan().unwrap().clone();
     let far = [-40.0, -40.0, -5.0, -5.0];
     let status = backup.solve(&s.plant, &far, 0.01, &s.always, &bounds);
-    assert_eq!(status, MpcStatus::ShiftedPrevious);
+    assert_eq!(status, BackupStatus::ShiftedPrevious);
     let plan = backup.plan().unwrap();
     assert_eq!(plan.start_time, 0.01);
     assert_eq!(plan.state(0), &far);
@@ -433,7 +436,7 @@ fn backup_expires_at_the_deadline() {
         .solve(&s.plant, &[0.0; 4], 0.0, &s.always, &bounds)
         .has_plan());
     let status = backup.solve(&s.plant, &[2.0, 4.0, 0.0, 0.0], 3.0, &s.always, &bounds);
-    assert_eq!(status, MpcStatus::Expired);
+    assert_eq!(status, BackupStatus::Expired);
     assert!(!status.has_plan() && backup.plan().is_none());
 }
 

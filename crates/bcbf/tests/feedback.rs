@@ -6,7 +6,7 @@
 //! validated with messages naming the key.
 
 use bcbf::backup::{
-    target_centre, validate_feedback_parts, BackupPlan, FeedbackBackup, MpcStatus, Schedule,
+    target_centre, validate_feedback_parts, BackupPlan, BackupStatus, FeedbackBackup, Schedule,
 };
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{
@@ -80,7 +80,7 @@ fn plan_of(
     settings: &Settings,
     x0: &[f64],
     t: f64,
-) -> (BackupPlan, MpcStatus) {
+) -> (BackupPlan, BackupStatus) {
     let plant = c.plant.as_ref();
     let (n, m) = (plant.state_dim(), plant.input_dim());
     let part = &task.parts()[0];
@@ -243,9 +243,9 @@ proptest! {
         let task = reach_task(c.plant.as_ref(), &goal, 0.5, 3.5);
         let settings = Settings { stages: 10, ..Settings::defaults(2) };
         let (plan, status) = plan_of(&c, &task, &settings, &x0, t);
-        prop_assert!(matches!(status, MpcStatus::Solved { iterations: 0 } | MpcStatus::Recovery { iterations: 0 }), "{status:?}");
+        prop_assert!(matches!(status, BackupStatus::Solved { iterations: 0 } | BackupStatus::Recovery { iterations: 0 }), "{status:?}");
         // A Recovery plan runs to the deadline b = 3.5 and contracts.
-        let recovery = matches!(status, MpcStatus::Recovery { .. });
+        let recovery = matches!(status, BackupStatus::Recovery { .. });
         prop_assert_eq!(plan.contracting, t > 1.5 || recovery);
         let horizon = if recovery { 3.5 - t } else { (2.0_f64).min(3.5 - t) };
         prop_assert!((plan.stage_dt - horizon / 10.0).abs() < 1e-12);
@@ -313,7 +313,7 @@ fn feedback_statuses_follow_the_mpc_fallbacks() {
     );
     let near = [0.5, 0.0, 0.0, 0.0];
     let status = fb.solve(plant, &near, 1.0, &always, &c.bounds);
-    assert_eq!(status, MpcStatus::Solved { iterations: 0 });
+    assert_eq!(status, BackupStatus::Solved { iterations: 0 });
     let plan = fb.plan().unwrap();
     let h = fb.target().smooth_value(
         plan.terminal(),
@@ -326,12 +326,12 @@ fn feedback_statuses_follow_the_mpc_fallbacks() {
     let away = [-10.0, 0.0, -3.0, 0.0];
     assert_eq!(
         fb.solve(plant, &away, 1.01, &always, &c.bounds),
-        MpcStatus::ShiftedPrevious
+        BackupStatus::ShiftedPrevious
     );
     assert_eq!(fb.plan().unwrap().start_time, 1.01);
     fb.reset();
     let status = fb.solve(plant, &away, 1.02, &always, &c.bounds);
-    assert_eq!(status, MpcStatus::Recovery { iterations: 0 });
+    assert_eq!(status, BackupStatus::Recovery { iterations: 0 });
     assert!(status.has_plan() && fb.plan().is_some());
     // The straight way from (6, 6) to the goal (2, 0) crosses the obstacle at (4, 4): every
     // rollout, over H(t) or over b − t, enters it.
@@ -339,13 +339,13 @@ fn feedback_statuses_follow_the_mpc_fallbacks() {
     let through = [6.0, 6.0, -3.0, -3.0];
     assert_eq!(
         fb.solve(plant, &through, 1.0, &always, &c.bounds),
-        MpcStatus::Infeasible
+        BackupStatus::Infeasible
     );
     assert!(fb.plan().is_none());
     // At the deadline the horizon has contracted to zero.
     assert_eq!(
         fb.solve(plant, &near, 10.0, &always, &c.bounds),
-        MpcStatus::Expired
+        BackupStatus::Expired
     );
 }
 

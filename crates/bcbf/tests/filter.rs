@@ -3,7 +3,7 @@
 //! and `SafetyFilter::step` returns inputs that satisfy every row (21a)/(21b) rebuilt independently
 //! from the public backup plans.
 
-use bcbf::backup::{BackupKind, BackupPlan, MpcStatus};
+use bcbf::backup::{BackupKind, BackupPlan, BackupStatus};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Plant};
 use bcbf::filter::{FilterQp, QpStatus, RowKind, SafetyFilter, StepReport};
@@ -434,7 +434,7 @@ fn rebuild_rows(
             let shifted = report
                 .backups
                 .iter()
-                .any(|(p, s)| *p == b.part && *s == MpcStatus::ShiftedPrevious);
+                .any(|(p, s)| *p == b.part && *s == BackupStatus::ShiftedPrevious);
             let goal = b.as_feedback().filter(|_| !shifted).map(|f| f.goal());
             let xk = plan.terminal();
             let h = b

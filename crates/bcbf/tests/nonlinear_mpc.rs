@@ -3,7 +3,7 @@
 //! bounds, and — unless it is a recovery plan — reaches the target and keeps the obstacle at every
 //! node on that true rollout; each solve reports its iteration count within the budget.
 
-use bcbf::backup::{MpcBackup, MpcStatus, Schedule};
+use bcbf::backup::{BackupStatus, MpcBackup, Schedule};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{Plant, Unicycle, UnicycleParams};
 use bcbf::sensitivity::{rollout_open_loop, RolloutWork};
@@ -42,8 +42,8 @@ proptest! {
             let now = t + step as f64 * 0.01;
             let status = backup.solve(&plant, &x, now, &always, &bounds);
             match status {
-                MpcStatus::Solved { iterations } | MpcStatus::NotConverged { iterations }
-                | MpcStatus::Recovery { iterations } => {
+                BackupStatus::Solved { iterations } | BackupStatus::NotConverged { iterations }
+                | BackupStatus::Recovery { iterations } => {
                     prop_assert!(iterations >= 1 && iterations <= settings.scp_iterations);
                 }
                 _ => {}
@@ -61,7 +61,7 @@ proptest! {
                     prop_assert!(*u >= lo - 1e-12 && *u <= hi + 1e-12);
                 }
             }
-            if matches!(status, MpcStatus::Solved { .. } | MpcStatus::NotConverged { .. }) {
+            if matches!(status, BackupStatus::Solved { .. } | BackupStatus::NotConverged { .. }) {
                 let node = |i: usize| &plan.states[i * 3..i * 3 + 2];
                 let target = 1.0 - (node(k)[0] - 2.0).powi(2) - (node(k)[1] - 4.0).powi(2);
                 prop_assert!(target >= -1e-6, "terminal h = {target}");

@@ -4,7 +4,7 @@
 
 use super::BackupPlan;
 use crate::dynamics::Plant;
-use crate::sensitivity::{rollout_closed_loop, RolloutWork};
+use crate::sensitivity::RolloutWork;
 use crate::settings::InputBounds;
 
 /// The braking backup with its buffers.
@@ -36,17 +36,11 @@ impl BrakeBackup {
         let stages = self.plan.stages();
         let dt = self.horizon / stages as f64;
         self.plan.start_time = t;
-        self.plan.stage_dt = dt;
-        let plan = &mut self.plan;
-        rollout_closed_loop(
+        self.plan.rollout_policy(
             plant,
             x,
-            stages,
             dt,
             |xk, u, jac| plant.braking_policy(xk, &bounds.lower, &bounds.upper, u, jac),
-            &mut plan.states,
-            &mut plan.inputs,
-            &mut plan.sensitivities,
             &mut self.work,
         );
         &self.plan

@@ -4,30 +4,28 @@
 //! contracting for `t > b − T`), with closed-loop sensitivities
 //! `S_{k+1} = (A_k + B_k Π_k) S_k` and closed-loop stage sensitivities
 //! `D_{k+1} = (A_k + B_k Π_k) D_k + ∂F_Δ/∂Δ(x_k, π(x_k))`, `Π_k = ∂π/∂x(x_k)`
-//! ([`rollout_closed_loop_stage_length`]).
+//! ([`BackupPlan::rollout_policy_stage_length`]).
 //!
 //! No optimization runs: a rollout whose terminal `h_ψ(x_K) ≥ 0` and whose nodes keep the Always set
-//! is a plan ([`MpcStatus::Solved`] with 0 iterations). Otherwise the MPC's fallbacks apply, in the
+//! is a plan ([`BackupStatus::Solved`] with 0 iterations). Otherwise the MPC's fallbacks apply, in the
 //! same order and counted the same way ([`crate::fallback`]): the previous plan shifted by one step
-//! ([`MpcStatus::ShiftedPrevious`], its inputs held, open-loop sensitivities); with no previous plan
+//! ([`BackupStatus::ShiftedPrevious`], its inputs held, open-loop sensitivities); with no previous plan
 //! (or a previous recovery plan), the policy rolled out over the rest of the window `b − t`
-//! (contracting) if that keeps the Always set ([`MpcStatus::Recovery`] with 0 iterations: its row
+//! (contracting) if that keeps the Always set ([`BackupStatus::Recovery`] with 0 iterations: its row
 //! (21a), with `h_ψ(x_K) < 0` unless it reaches by `b`, pulls the state towards the target); else
-//! a previous plan shifted, else no plan ([`MpcStatus::Infeasible`]).
+//! a previous plan shifted, else no plan ([`BackupStatus::Infeasible`]).
 
-use super::{BackupPlan, MpcStatus, Schedule};
+use super::attempts::{solve_with_fallbacks, Attempts, BackupStatus, PlanState, SolveInput};
+use super::{BackupPlan, Schedule};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
-use crate::sensitivity::{rollout_closed_loop_stage_length, RolloutWork};
+use crate::sensitivity::RolloutWork;
 use crate::settings::{InputBounds, Settings, SettingsError};
 use crate::spec::{Shape, Side, StateFormula, Task, Temporal};
 use nalgebra::DMatrix;
 
 /// How far below 0 the rollout's terminal `h_ψ` (and its nodes' `h_G`) may be and still count.
 const TOLERANCE: f64 = 1e-6;
-
-/// Horizons shorter than this are treated as expired.
-const MIN_HORIZON: f64 = 1e-6;
 
 /// The goal of the feedback backup for the target `ψ` on `plant`: the centre of `ψ`'s ball or box,
 /// ordered as the plant's position components. `ψ` must be a single predicate, inside a ball or a
@@ -140,8 +138,7 @@ pub struct FeedbackBackup {
     stages: usize,
     plan: BackupPlan,
     candidate: BackupPlan,
-    has_plan: bool,
-    recovering: bool,
+    state: PlanState,
     work: RolloutWork,
     grad: Vec<f64>,
     scratch: Vec<f64>,
@@ -169,8 +166,7 @@ impl FeedbackBackup {
             stages: k,
             plan: BackupPlan::new(n, m, k),
             candidate: BackupPlan::new(n, m, k),
-            has_plan: false,
-            recovering: false,
+            state: PlanState::default(),
             work: RolloutWork::new(n, m),
             grad: vec![0.0; n],
             scratch: vec![0.0; n],
@@ -189,13 +185,12 @@ impl FeedbackBackup {
 
     /// The current plan, if any.
     pub fn plan(&self) -> Option<&BackupPlan> {
-        self.has_plan.then_some(&self.plan)
+        self.state.has_plan.then_some(&self.plan)
     }
 
     /// Forgets the previous plan.
     pub fn reset(&mut self) {
-        self.has_plan = false;
-        self.recovering = false;
+        self.state = PlanState::default();
     }
 
     /// Rolls the policy out from `x` at time `t` into the candidate plan, with stage length `dt`.
@@ -208,29 +203,22 @@ impl FeedbackBackup {
         dt: f64,
         bounds: &InputBounds,
     ) {
-        let plan = &mut self.candidate;
-        plan.start_time = t;
-        plan.stage_dt = dt;
         let goal = &self.goal;
-        rollout_closed_loop_stage_length(
+        self.candidate.start_time = t;
+        self.candidate.rollout_policy_stage_length(
             plant,
             x,
-            self.stages,
             dt,
             |xk, u, jac| {
                 let supported = plant.goal_policy(xk, goal, &bounds.lower, &bounds.upper, u, jac);
                 assert!(supported, "the plant has a go-to-goal policy (validated)");
             },
-            &mut plan.states,
-            &mut plan.inputs,
-            &mut plan.sensitivities,
-            &mut plan.stage_sensitivities,
             &mut self.work,
         );
     }
 
     /// Replaces the plan by the previous plan's inputs shifted to start at `t`, rolled out open loop
-    /// from `x` with stage length `dt` (the MPC's [`MpcStatus::ShiftedPrevious`]).
+    /// from `x` with stage length `dt` (the MPC's [`BackupStatus::ShiftedPrevious`]).
     fn shift_previous<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
@@ -268,7 +256,7 @@ impl FeedbackBackup {
     }
 
     /// Rolls the backup out from state `x` at time `t`; the status says what plan it keeps, with
-    /// the MPC's meanings (module documentation).
+    /// the MPC's meanings and fallbacks (module documentation; `backup/attempts.rs`).
     pub fn solve<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
@@ -276,44 +264,64 @@ impl FeedbackBackup {
         t: f64,
         always: &AlwaysSet,
         bounds: &InputBounds,
-    ) -> MpcStatus {
-        let horizon = self.schedule.backup_horizon(t);
-        if horizon < MIN_HORIZON {
-            self.has_plan = false;
-            return MpcStatus::Expired;
-        }
+    ) -> BackupStatus {
+        let input = SolveInput {
+            plant,
+            x,
+            t,
+            always,
+            bounds,
+        };
+        solve_with_fallbacks(self, &input)
+    }
+}
+
+impl Attempts for FeedbackBackup {
+    fn schedule(&self) -> &Schedule {
+        &self.schedule
+    }
+
+    fn state(&mut self) -> &mut PlanState {
+        &mut self.state
+    }
+
+    /// The policy rolled out over the horizon: a plan if it reaches the target and keeps the
+    /// Always set (no convex solve).
+    fn reach<P: Plant + ?Sized>(
+        &mut self,
+        input: &SolveInput<'_, P>,
+        horizon: f64,
+        _start: PlanState,
+    ) -> Option<BackupStatus> {
         let dt = horizon / self.stages as f64;
-        let contracting = self.schedule.epsilon_contracting(t);
-        self.roll_candidate(plant, x, t, dt, bounds);
-        if self.candidate_terminal_h() >= -TOLERANCE && self.candidate_keeps_always(always) {
-            std::mem::swap(&mut self.plan, &mut self.candidate);
-            self.plan.contracting = contracting;
-            self.has_plan = true;
-            self.recovering = false;
-            return MpcStatus::Solved { iterations: 0 };
-        }
-        let warm = self.has_plan;
-        if warm && !self.recovering {
-            self.shift_previous(plant, x, t, dt, contracting);
-            return MpcStatus::ShiftedPrevious;
-        }
-        // No rollout reaches the target within H(t): roll out over the rest of the window, b − t
-        // (all the task asks for), whose horizon contracts, as the MPC's recovery plan does.
-        let recovery_dt = (self.schedule.b - t).max(horizon) / self.stages as f64;
-        self.roll_candidate(plant, x, t, recovery_dt, bounds);
-        if self.candidate_keeps_always(always) {
-            std::mem::swap(&mut self.plan, &mut self.candidate);
-            self.plan.contracting = true;
-            self.has_plan = true;
-            self.recovering = true;
-            return MpcStatus::Recovery { iterations: 0 };
-        }
-        if warm {
-            self.shift_previous(plant, x, t, dt, contracting);
-            return MpcStatus::ShiftedPrevious;
-        }
-        self.has_plan = false;
-        self.recovering = false;
-        MpcStatus::Infeasible
+        self.roll_candidate(input.plant, input.x, input.t, dt, input.bounds);
+        let reaches = self.candidate_terminal_h() >= -TOLERANCE;
+        (reaches && self.candidate_keeps_always(input.always))
+            .then_some(BackupStatus::Solved { iterations: 0 })
+    }
+
+    /// No rollout reaches the target within H(t): the policy rolled out over the rest of the
+    /// window, b − t (all the task asks for), whose horizon contracts, as the MPC's recovery plan
+    /// does; a plan if it keeps the Always set.
+    fn recover<P: Plant + ?Sized>(
+        &mut self,
+        input: &SolveInput<'_, P>,
+        horizon: f64,
+        _start: PlanState,
+    ) -> Option<usize> {
+        let recovery_dt = (self.schedule.b - input.t).max(horizon) / self.stages as f64;
+        self.roll_candidate(input.plant, input.x, input.t, recovery_dt, input.bounds);
+        self.candidate_keeps_always(input.always).then_some(0)
+    }
+
+    fn take_candidate(&mut self, contracting: bool) {
+        std::mem::swap(&mut self.plan, &mut self.candidate);
+        self.plan.contracting = contracting;
+    }
+
+    fn keep_shifted<P: Plant + ?Sized>(&mut self, input: &SolveInput<'_, P>, horizon: f64) {
+        let dt = horizon / self.stages as f64;
+        let contracting = self.schedule.epsilon_contracting(input.t);
+        self.shift_previous(input.plant, input.x, input.t, dt, contracting);
     }
 }

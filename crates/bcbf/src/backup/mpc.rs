@@ -24,17 +24,18 @@
 //! boxes are linearized around the previous plan. Every constraint with a linearized term carries a
 //! penalized slack, and a plan is accepted only when all slacks vanish. When no plan reaches the
 //! target, a recovery plan with the reach constraint softened and the horizon `b − t` is tried
-//! (see [`MpcStatus::Recovery`]).
+//! (see [`BackupStatus::Recovery`]).
 //!
 //! The number of stages `K` is fixed and the stage length is `Δ = H(t)/K`, which keeps the problem's
 //! structure fixed as the horizon contracts.
 
 mod convex_model;
 
+use super::attempts::{solve_with_fallbacks, Attempts, BackupStatus, PlanState, SolveInput};
 use super::{BackupPlan, Schedule};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
-use crate::sensitivity::{rollout_closed_loop, stage_jacobians, RolloutWork};
+use crate::sensitivity::{stage_jacobians, RolloutWork};
 use crate::settings::{InputBounds, Settings};
 use crate::solver::{Affine, ConeMark, ConicProgram, SolveObserver};
 use crate::spec::{Predicate, Shape, StateFormula};
@@ -130,75 +131,6 @@ struct ScpOutcome {
     converged: bool,
 }
 
-/// Horizons shorter than this are treated as expired.
-const MIN_HORIZON: f64 = 1e-6;
-
-/// What one backup solve did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MpcStatus {
-    /// Solved; the SCP converged after `iterations` convex solves.
-    Solved {
-        /// Convex subproblems solved.
-        iterations: usize,
-    },
-    /// The SCP hit its iteration limit; the last iterate, which satisfies the true constraints, is
-    /// used. Counted as an event.
-    NotConverged {
-        /// Convex subproblems solved.
-        iterations: usize,
-    },
-    /// The convex subproblem was infeasible or failed: the previous plan, shifted by one step, is used
-    /// (docs/method.md). Counted as a fallback.
-    ShiftedPrevious,
-    /// No plan reaches the target and there is no previous plan to keep (typically from the backup's
-    /// first step): a recovery plan, which keeps the Always constraints and minimizes the terminal
-    /// violation `max(0, −h_ψ(x_K))`, is used, so that its row (21a), with `h_ψ(x_K) < 0`, drives the
-    /// state back towards the set the backup can certify. Counted as an event.
-    Recovery {
-        /// Convex subproblems solved.
-        iterations: usize,
-    },
-    /// No plan at all: not even a recovery plan keeps the Always constraints.
-    Infeasible,
-    /// The horizon has contracted to zero (`t = b`).
-    Expired,
-}
-
-impl MpcStatus {
-    /// Whether a plan is available after this solve.
-    pub fn has_plan(&self) -> bool {
-        matches!(
-            self,
-            Self::Solved { .. }
-                | Self::NotConverged { .. }
-                | Self::ShiftedPrevious
-                | Self::Recovery { .. }
-        )
-    }
-
-    /// The convex subproblems solved, where the status carries them.
-    pub fn iterations(&self) -> Option<usize> {
-        match self {
-            Self::Solved { iterations }
-            | Self::NotConverged { iterations }
-            | Self::Recovery { iterations } => Some(*iterations),
-            _ => None,
-        }
-    }
-
-    /// A short name for files.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::Solved { .. } => "solved",
-            Self::NotConverged { .. } => "not_converged",
-            Self::ShiftedPrevious => "shifted_previous",
-            Self::Recovery { .. } => "recovery",
-            Self::Infeasible => "infeasible",
-            Self::Expired => "expired",
-        }
-    }
-}
-
 /// The MPC backup of one Eventually part, with its buffers and previous plan.
 #[derive(Debug)]
 pub struct MpcBackup {
@@ -228,8 +160,7 @@ pub struct MpcBackup {
     prev_set: Vec<usize>,
     grad: Vec<f64>,
     scratch: Vec<f64>,
-    has_plan: bool,
-    recovering: bool,
+    state: PlanState,
     soft_terminal: bool,
     relax: bool,
     trust: f64,
@@ -273,8 +204,7 @@ impl MpcBackup {
             prev_set: Vec::new(),
             grad: vec![0.0; n],
             scratch: vec![0.0; n],
-            has_plan: false,
-            recovering: false,
+            state: PlanState::default(),
             soft_terminal: false,
             relax: false,
             trust: f64::INFINITY,
@@ -292,7 +222,7 @@ impl MpcBackup {
 
     /// The current plan, if any.
     pub fn plan(&self) -> Option<&BackupPlan> {
-        self.has_plan.then_some(&self.plan)
+        self.state.has_plan.then_some(&self.plan)
     }
 
     /// The convex program of the last subproblem, with its solver's counters
@@ -308,11 +238,11 @@ impl MpcBackup {
 
     /// Forgets the previous plan.
     pub fn reset(&mut self) {
-        self.has_plan = false;
-        self.recovering = false;
+        self.state = PlanState::default();
     }
 
-    /// Solves the backup from state `x` at time `t`.
+    /// Solves the backup from state `x` at time `t`, with the fallbacks every Eventually backup
+    /// shares (`backup/attempts.rs`, [`BackupStatus`]).
     pub fn solve<P: Plant + ?Sized>(
         &mut self,
         plant: &P,
@@ -320,91 +250,15 @@ impl MpcBackup {
         t: f64,
         always: &AlwaysSet,
         bounds: &InputBounds,
-    ) -> MpcStatus {
-        let horizon = self.schedule.backup_horizon(t);
-        if horizon < MIN_HORIZON {
-            self.has_plan = false;
-            return MpcStatus::Expired;
-        }
-        let dt = horizon / self.settings.stages as f64;
-        let problem = Problem {
+    ) -> BackupStatus {
+        let input = SolveInput {
             plant,
             x,
             t,
-            dt,
             always,
             bounds,
         };
-        let warm = self.has_plan;
-        if warm {
-            // The shifted plan's sensitivities are computed only if it is kept (the iterations
-            // read its inputs and states).
-            self.shifted.shift_states_from(&self.plan, plant, x, t, dt);
-            self.iterate.copy_from(&self.shifted);
-            // The solver's first guess of the active rows follows their trend over the last steps.
-            self.program.begin_step();
-        } else {
-            self.cold_guess(&problem);
-        }
-        let mut outcome = self.iterate_scp(&problem);
-        if !outcome.feasible && warm && !self.recovering {
-            // The warm start may have led the iterations astray: retry from a cold start, keeping
-            // the shifted previous plan as the fallback.
-            self.cold_guess(&problem);
-            outcome = self.iterate_scp(&problem);
-        }
-        if outcome.feasible {
-            std::mem::swap(&mut self.plan, &mut self.iterate);
-            self.plan.contracting = self.schedule.epsilon_contracting(t);
-            self.has_plan = true;
-            self.recovering = false;
-            let iterations = outcome.solves;
-            return if outcome.converged {
-                MpcStatus::Solved { iterations }
-            } else {
-                MpcStatus::NotConverged { iterations }
-            };
-        }
-        if warm && !self.recovering {
-            return self.keep_shifted(plant, x, t);
-        }
-        // No plan reaches the target within H(t): plan for the least violation at the deadline b
-        // itself (horizon b − t, which is all the task asks for, and contracts).
-        self.soft_terminal = true;
-        let dt = (self.schedule.b - t).max(horizon) / self.settings.stages as f64;
-        let problem = Problem { dt, ..problem };
-        if warm {
-            self.iterate
-                .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
-        } else {
-            self.cold_guess(&problem);
-        }
-        let recovery = self.iterate_scp(&problem);
-        self.soft_terminal = false;
-        if recovery.feasible {
-            std::mem::swap(&mut self.plan, &mut self.iterate);
-            self.plan.contracting = true;
-            self.has_plan = true;
-            self.recovering = true;
-            return MpcStatus::Recovery {
-                iterations: recovery.solves,
-            };
-        }
-        if warm {
-            return self.keep_shifted(plant, x, t);
-        }
-        self.has_plan = false;
-        MpcStatus::Infeasible
-    }
-
-    /// Keeps the previous plan shifted to `t` (by [`BackupPlan::shift_states_from`]) as the plan,
-    /// with its sensitivities.
-    fn keep_shifted<P: Plant + ?Sized>(&mut self, plant: &P, x: &[f64], t: f64) -> MpcStatus {
-        let dt = self.shifted.stage_dt;
-        self.shifted.rollout(plant, x, dt, &mut self.work);
-        std::mem::swap(&mut self.plan, &mut self.shifted);
-        self.plan.contracting = self.schedule.epsilon_contracting(t);
-        MpcStatus::ShiftedPrevious
+        solve_with_fallbacks(self, &input)
     }
 
     /// Sequential convex iterations from `self.iterate`, which ends as the last iterate. Linearized
@@ -568,16 +422,11 @@ impl MpcBackup {
         } else {
             // Zero input can be far from any sensible motion (a quadrotor in free fall): start from
             // the braking policy's inputs along its own rollout instead.
-            let plan = &mut self.iterate;
-            rollout_closed_loop(
+            self.iterate.rollout_policy(
                 plant,
                 x,
-                plan.stages(),
                 dt,
                 |xk, u, jac| plant.braking_policy(xk, &bounds.lower, &bounds.upper, u, jac),
-                &mut plan.states,
-                &mut plan.inputs,
-                &mut plan.sensitivities,
                 &mut self.work,
             );
         }
@@ -915,6 +764,105 @@ impl MpcBackup {
             std::mem::swap(prev_set, set);
         }
         certifiable
+    }
+}
+
+impl Attempts for MpcBackup {
+    fn schedule(&self) -> &Schedule {
+        &self.schedule
+    }
+
+    fn state(&mut self) -> &mut PlanState {
+        &mut self.state
+    }
+
+    /// The SCP from the previous plan shifted by one step (its first guess of the active rows
+    /// following their trend over the last steps), or from a cold start; a warm start that fails
+    /// is retried cold, keeping the shifted previous plan as the fallback.
+    fn reach<P: Plant + ?Sized>(
+        &mut self,
+        input: &SolveInput<'_, P>,
+        horizon: f64,
+        start: PlanState,
+    ) -> Option<BackupStatus> {
+        let problem = problem(input, horizon / self.settings.stages as f64);
+        let warm = start.has_plan;
+        if warm {
+            // The shifted plan's sensitivities are computed only if it is kept (the iterations
+            // read its inputs and states).
+            let SolveInput { plant, x, t, .. } = *input;
+            self.shifted
+                .shift_states_from(&self.plan, plant, x, t, problem.dt);
+            self.iterate.copy_from(&self.shifted);
+            // The solver's first guess of the active rows follows their trend over the last steps.
+            self.program.begin_step();
+        } else {
+            self.cold_guess(&problem);
+        }
+        let mut outcome = self.iterate_scp(&problem);
+        if !outcome.feasible && warm && !start.recovering {
+            // The warm start may have led the iterations astray: retry from a cold start, keeping
+            // the shifted previous plan as the fallback.
+            self.cold_guess(&problem);
+            outcome = self.iterate_scp(&problem);
+        }
+        let iterations = outcome.solves;
+        match (outcome.feasible, outcome.converged) {
+            (false, _) => None,
+            (true, true) => Some(BackupStatus::Solved { iterations }),
+            (true, false) => Some(BackupStatus::NotConverged { iterations }),
+        }
+    }
+
+    /// No plan reaches the target within H(t): the plan for the least violation at the deadline b
+    /// itself (horizon b − t, which is all the task asks for, and contracts), from the previous
+    /// plan shifted or from a cold start.
+    fn recover<P: Plant + ?Sized>(
+        &mut self,
+        input: &SolveInput<'_, P>,
+        horizon: f64,
+        start: PlanState,
+    ) -> Option<usize> {
+        self.soft_terminal = true;
+        let dt = (self.schedule.b - input.t).max(horizon) / self.settings.stages as f64;
+        let problem = problem(input, dt);
+        if start.has_plan {
+            let SolveInput { plant, x, t, .. } = *input;
+            self.iterate
+                .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
+        } else {
+            self.cold_guess(&problem);
+        }
+        let recovery = self.iterate_scp(&problem);
+        self.soft_terminal = false;
+        recovery.feasible.then_some(recovery.solves)
+    }
+
+    fn take_candidate(&mut self, contracting: bool) {
+        std::mem::swap(&mut self.plan, &mut self.iterate);
+        self.plan.contracting = contracting;
+    }
+
+    /// The previous plan shifted by [`Attempts::reach`] (by [`BackupPlan::shift_states_from`]),
+    /// with its sensitivities.
+    fn keep_shifted<P: Plant + ?Sized>(&mut self, input: &SolveInput<'_, P>, _horizon: f64) {
+        let dt = self.shifted.stage_dt;
+        self.shifted
+            .rollout(input.plant, input.x, dt, &mut self.work);
+        std::mem::swap(&mut self.plan, &mut self.shifted);
+        self.plan.contracting = self.schedule.epsilon_contracting(input.t);
+    }
+}
+
+/// The backup problem of `input` with stage length `dt`.
+fn problem<'a, P: ?Sized>(input: &SolveInput<'a, P>, dt: f64) -> Problem<'a, P> {
+    Problem {
+        plant: input.plant,
+        x: input.x,
+        t: input.t,
+        dt,
+        always: input.always,
+        bounds: input.bounds,
     }
 }
 
