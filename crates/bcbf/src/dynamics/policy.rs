@@ -111,3 +111,22 @@ impl<F: Fn(&[Dual64], &[f64], &mut [Dual64]) + Send + Sync> super::GoalPolicy fo
         clamped_policy(x, lower, upper, u, jac, |xd, out| (self.0)(xd, goal, out));
     }
 }
+
+/// The braking policy of models that are at rest as soon as the input is zero: `u = clamp(0)`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct StopAtOnce;
+
+impl super::BrakingPolicy for StopAtOnce {
+    fn braking_input(
+        &self,
+        _x: &[f64],
+        lower: &[f64],
+        upper: &[f64],
+        u: &mut [f64],
+        jac: &mut DMatrix<f64>,
+    ) {
+        u.fill(0.0);
+        jac.fill(0.0);
+        saturate(lower, upper, u, jac);
+    }
+}

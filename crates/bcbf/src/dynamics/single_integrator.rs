@@ -5,6 +5,7 @@
 //! matters for an input box that excludes 0). Go-to-goal: the saturated proportional law
 //! `u = clamp(k_p (goal − p))` per axis.
 
+use super::policy::StopAtOnce;
 use super::{saturate, BrakingPolicy, Dynamics, GoalPolicy, Plant, StateSpace};
 use nalgebra::DMatrix;
 
@@ -50,7 +51,7 @@ impl Plant for SingleIntegrator {
         &self.space
     }
     fn braking(&self) -> Option<&dyn BrakingPolicy> {
-        Some(self)
+        Some(&StopAtOnce)
     }
     fn goal(&self) -> Option<&dyn GoalPolicy> {
         Some(self)
@@ -106,21 +107,6 @@ impl Dynamics for SingleIntegrator {
         a.fill_with_identity();
         b.fill_with_identity();
         *b *= dt;
-    }
-}
-
-impl BrakingPolicy for SingleIntegrator {
-    fn braking_input(
-        &self,
-        _x: &[f64],
-        lower: &[f64],
-        upper: &[f64],
-        u: &mut [f64],
-        jac: &mut DMatrix<f64>,
-    ) {
-        u.fill(0.0);
-        jac.fill(0.0);
-        saturate(lower, upper, u, jac);
     }
 }
 

@@ -18,11 +18,10 @@
 //! behind the robot (`e_f < 0`, `e_l = 0`), where `α` jumps between `±π`; elsewhere the Jacobian is
 //! exact.
 
+use super::policy::StopAtOnce;
 use super::{
-    check_count, check_positive, goal_law, saturate, BrakingPolicy, Model, ParamError, Rk4,
-    StateSpace, VectorField,
+    check_count, check_positive, goal_law, Model, ParamError, Rk4, StateSpace, VectorField,
 };
-use nalgebra::DMatrix;
 use num_dual::{Dual64, DualNum};
 
 /// Parameters of the kinematic unicycle (scenario keys in `[model]` with the same names).
@@ -107,25 +106,6 @@ impl VectorField for Unicycle {
         out[0] = u[0] * c;
         out[1] = u[0] * s;
         out[2] = u[1];
-    }
-}
-
-/// The braking policy of models that are at rest as soon as the input is zero: `u = clamp(0)`.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct StopAtOnce;
-
-impl BrakingPolicy for StopAtOnce {
-    fn braking_input(
-        &self,
-        _x: &[f64],
-        lower: &[f64],
-        upper: &[f64],
-        u: &mut [f64],
-        jac: &mut DMatrix<f64>,
-    ) {
-        u.fill(0.0);
-        jac.fill(0.0);
-        saturate(lower, upper, u, jac);
     }
 }
 

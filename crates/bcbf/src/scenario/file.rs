@@ -2,7 +2,7 @@
 //! Unknown keys are rejected; a model's parameters are checked by the model registry
 //! ([`super::models`]), since which keys are valid depends on the kind.
 
-use crate::settings::Settings;
+use crate::settings::{Settings, SolverSettings};
 use serde::{Deserialize, Serialize};
 
 /// The file's structure; every field but the task has a default.
@@ -253,6 +253,43 @@ pub struct ControllerFile {
     /// Eventually parts (1-based) whose backup is the feedback backup; default none (all MPC).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub feedback_parts: Vec<usize>,
+    /// `[controller.solver]`.
+    pub solver: SolverFile,
+}
+
+/// `[controller.solver]`, mirroring [`SolverSettings`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverFile {
+    /// The MPC's conic solver: `ipm` or `clarabel`.
+    pub conic: String,
+    /// The filter QP's solver: `active_set` or `clarabel`.
+    pub qp: String,
+    /// The structured solver's polish.
+    pub polish: bool,
+    /// The structured solver's warm start.
+    pub warm_start: bool,
+    /// The MPC's conic tolerance.
+    pub tolerance: f64,
+    /// The MPC's conic iteration limit.
+    pub max_iterations: u32,
+    /// The filter QP's tolerance with Clarabel.
+    pub qp_tolerance: f64,
+}
+
+impl Default for SolverFile {
+    fn default() -> Self {
+        let s = SolverSettings::default();
+        SolverFile {
+            conic: s.conic.name().into(),
+            qp: s.qp.name().into(),
+            polish: s.polish,
+            warm_start: s.warm_start,
+            tolerance: s.tolerance,
+            max_iterations: s.max_iterations,
+            qp_tolerance: s.qp_tolerance,
+        }
+    }
 }
 
 impl Default for ControllerFile {
@@ -276,6 +313,7 @@ impl Default for ControllerFile {
             brake_stages: s.brake_stages,
             brake_always: s.brake_always,
             feedback_parts: Vec::new(),
+            solver: SolverFile::default(),
         }
     }
 }

@@ -19,14 +19,14 @@ mod task;
 
 pub use file::{
     ControllerFile, InitialFile, InputFile, ModelFile, PartFile, PredicateFile, ReferenceFile,
-    ScenarioFile, SimFile, TaskFile,
+    ScenarioFile, SimFile, SolverFile, TaskFile,
 };
 pub use models::{ModelKind, MODEL_KINDS};
 pub use reference::{reference_variables, ExpressionReference, ReferenceInput};
 pub use task::model_variables;
 
 use crate::dynamics::Plant;
-use crate::settings::{AlwaysRows, InputBounds, Settings};
+use crate::settings::{AlwaysRows, InputBounds, Settings, SolverSettings};
 use crate::spec::Task;
 use nalgebra::DMatrix;
 use overrides::{apply_override, collect_keys};
@@ -302,7 +302,36 @@ fn settings_from(
         brake_always: c.brake_always,
         substeps: file.sim.substeps,
         feedback_parts: c.feedback_parts.clone(),
+        solver: solver_settings_from(&c.solver)?,
     };
     settings.validate(m)?;
     Ok(settings)
+}
+
+/// The solver settings of `[controller.solver]`.
+fn solver_settings_from(f: &SolverFile) -> Result<SolverSettings, crate::settings::SettingsError> {
+    use crate::solver::{ConicSolver, QpSolver};
+    let unknown = |key: &str, expected: &str, got: &str| crate::settings::SettingsError {
+        field: format!("controller.solver.{key}"),
+        message: format!("must be {expected}, got `{got}`"),
+    };
+    let conic = match f.conic.as_str() {
+        "ipm" => ConicSolver::Ipm,
+        "clarabel" => ConicSolver::Clarabel,
+        other => return Err(unknown("conic", "`ipm` or `clarabel`", other)),
+    };
+    let qp = match f.qp.as_str() {
+        "active_set" => QpSolver::ActiveSet,
+        "clarabel" => QpSolver::Clarabel,
+        other => return Err(unknown("qp", "`active_set` or `clarabel`", other)),
+    };
+    Ok(SolverSettings {
+        conic,
+        qp,
+        polish: f.polish,
+        warm_start: f.warm_start,
+        tolerance: f.tolerance,
+        max_iterations: f.max_iterations,
+        qp_tolerance: f.qp_tolerance,
+    })
 }
