@@ -89,82 +89,11 @@ pub enum MonitorError {
 /// Tolerance on window ends when matching sample times.
 const TIME_EPS: f64 = 1e-9;
 
-/// Evaluates `task` on samples at `times` with states `states` (row-major, `n` per sample).
+/// Evaluates `task` on samples at `times` with states `states` (row-major, `n` per sample): an
+/// [`OnlineMonitor`] fed every sample in order.
 pub fn evaluate(task: &Task, times: &[f64], states: &[f64]) -> Result<Verdict, MonitorError> {
     let n = task.state_names().len();
-    check_trace(times, states, n)?;
-    let (start, end) = (times[0], times[times.len() - 1]);
-    let mut parts = Vec::with_capacity(task.parts().len());
-    for (index, part) in task.parts().iter().enumerate() {
-        if part.a < start - TIME_EPS || part.b > end + TIME_EPS {
-            return Err(MonitorError::NotCovered {
-                part: index + 1,
-                a: part.a,
-                b: part.b,
-                start,
-                end,
-            });
-        }
-        let mut robustness = match part.op {
-            Temporal::Always => f64::INFINITY,
-            Temporal::Eventually => f64::NEG_INFINITY,
-        };
-        let (mut critical_time, mut reach_time, mut samples) = (part.a, None, 0);
-        for (s, &t) in times.iter().enumerate() {
-            if t < part.a - TIME_EPS || t > part.b + TIME_EPS {
-                continue;
-            }
-            samples += 1;
-            let h = part.formula.value(&states[s * n..(s + 1) * n]);
-            let better = match part.op {
-                Temporal::Always => h < robustness,
-                Temporal::Eventually => h > robustness,
-            };
-            if better {
-                robustness = h;
-                critical_time = t;
-            }
-            if part.op == Temporal::Eventually && reach_time.is_none() && h >= 0.0 {
-                reach_time = Some(t);
-            }
-        }
-        if samples == 0 {
-            return Err(MonitorError::NotCovered {
-                part: index + 1,
-                a: part.a,
-                b: part.b,
-                start,
-                end,
-            });
-        }
-        parts.push(PartVerdict {
-            part: index,
-            op: part.op,
-            interval: (part.a, part.b),
-            robustness,
-            satisfied: robustness >= 0.0,
-            reach_time,
-            min_h: (part.op == Temporal::Always).then_some(robustness),
-            critical_time,
-            samples,
-        });
-    }
-    let robustness = parts
-        .iter()
-        .map(|p| p.robustness)
-        .fold(f64::INFINITY, f64::min);
-    Ok(Verdict {
-        satisfied: parts.iter().all(|p| p.satisfied),
-        robustness,
-        parts,
-    })
-}
-
-fn check_trace(times: &[f64], states: &[f64], n: usize) -> Result<(), MonitorError> {
-    if times.is_empty() {
-        return Err(MonitorError::Shape("the trace has no samples".into()));
-    }
-    if states.len() != times.len() * n {
+    if !times.is_empty() && states.len() != times.len() * n {
         return Err(MonitorError::Shape(format!(
             "{} samples need {} state values ({n} each), got {}",
             times.len(),
@@ -172,20 +101,177 @@ fn check_trace(times: &[f64], states: &[f64], n: usize) -> Result<(), MonitorErr
             states.len()
         )));
     }
-    let mut prev = f64::NEG_INFINITY;
-    for (index, &t) in times.iter().enumerate() {
-        if !t.is_finite() || t < prev {
-            return Err(MonitorError::Time { index, t });
-        }
-        prev = t;
-        if states[index * n..(index + 1) * n]
+    let mut monitor = OnlineMonitor::new(task);
+    for (t, x) in times.iter().zip(states.chunks(n.max(1))) {
+        monitor.push(*t, x)?;
+    }
+    monitor.finish()
+}
+
+/// One part's running verdict.
+#[derive(Debug, Clone)]
+struct PartState {
+    robustness: f64,
+    critical_time: f64,
+    reach_time: Option<f64>,
+    samples: usize,
+    /// Always parts with predicates: whether the window's first sample was judged (Assumption 1).
+    start_judged: bool,
+}
+
+/// The monitor on the fly: samples are pushed in time order and each part keeps only its running
+/// minimum or maximum, its critical time, its reach time and its sample count, so memory does not
+/// grow with the trace. [`finish`](OnlineMonitor::finish) gives exactly [`evaluate`]'s verdict on
+/// the same samples, errors included, and [`violations`](OnlineMonitor::violations) exactly
+/// [`window_start_violations`]'s (both are this monitor fed every sample).
+#[derive(Debug, Clone)]
+pub struct OnlineMonitor {
+    task: Task,
+    parts: Vec<PartState>,
+    first: Option<f64>,
+    last: f64,
+    count: usize,
+    violations: Vec<WindowStartViolation>,
+}
+
+impl OnlineMonitor {
+    /// A monitor of `task` that has seen no sample yet.
+    pub fn new(task: &Task) -> Self {
+        let parts = task
+            .parts()
             .iter()
-            .any(|v| !v.is_finite())
-        {
-            return Err(MonitorError::NonFinite { index, t });
+            .map(|part| PartState {
+                robustness: match part.op {
+                    Temporal::Always => f64::INFINITY,
+                    Temporal::Eventually => f64::NEG_INFINITY,
+                },
+                critical_time: part.a,
+                reach_time: None,
+                samples: 0,
+                start_judged: part.op != Temporal::Always || part.formula.literals().is_empty(),
+            })
+            .collect();
+        OnlineMonitor {
+            task: task.clone(),
+            parts,
+            first: None,
+            last: f64::NEG_INFINITY,
+            count: 0,
+            violations: Vec::new(),
         }
     }
-    Ok(())
+
+    /// The next sample: the state `x` at time `t`. Times must be finite and non-decreasing and
+    /// states finite, with one value per state of the task.
+    pub fn push(&mut self, t: f64, x: &[f64]) -> Result<(), MonitorError> {
+        let n = self.task.state_names().len();
+        if x.len() != n {
+            return Err(MonitorError::Shape(format!(
+                "sample {} has {} state values, the task has {n}",
+                self.count,
+                x.len()
+            )));
+        }
+        if !t.is_finite() || t < self.last {
+            return Err(MonitorError::Time {
+                index: self.count,
+                t,
+            });
+        }
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(MonitorError::NonFinite {
+                index: self.count,
+                t,
+            });
+        }
+        self.first.get_or_insert(t);
+        self.last = t;
+        self.count += 1;
+        for (index, (part, state)) in self.task.parts().iter().zip(&mut self.parts).enumerate() {
+            if !state.start_judged && t >= part.a - TIME_EPS {
+                state.start_judged = true;
+                let value = part.formula.value(x);
+                if t <= part.b + TIME_EPS && value < 0.0 {
+                    self.violations.push(WindowStartViolation {
+                        part: index,
+                        interval: (part.a, part.b),
+                        time: t,
+                        value,
+                    });
+                }
+            }
+            if t < part.a - TIME_EPS || t > part.b + TIME_EPS {
+                continue;
+            }
+            state.samples += 1;
+            let h = part.formula.value(x);
+            let better = match part.op {
+                Temporal::Always => h < state.robustness,
+                Temporal::Eventually => h > state.robustness,
+            };
+            if better {
+                state.robustness = h;
+                state.critical_time = t;
+            }
+            if part.op == Temporal::Eventually && state.reach_time.is_none() && h >= 0.0 {
+                state.reach_time = Some(t);
+            }
+        }
+        Ok(())
+    }
+
+    /// Samples pushed so far.
+    pub fn samples(&self) -> usize {
+        self.count
+    }
+
+    /// The Always parts violated at their window's start so far (Assumption 1), in the order
+    /// their windows opened.
+    pub fn violations(&self) -> &[WindowStartViolation] {
+        &self.violations
+    }
+
+    /// The verdict on every sample pushed. Errors if there was none, or if a part's window is
+    /// not covered by the samples or holds none of them.
+    pub fn finish(&self) -> Result<Verdict, MonitorError> {
+        let Some(start) = self.first else {
+            return Err(MonitorError::Shape("the trace has no samples".into()));
+        };
+        let end = self.last;
+        let mut parts = Vec::with_capacity(self.parts.len());
+        for (index, (part, state)) in self.task.parts().iter().zip(&self.parts).enumerate() {
+            let uncovered = part.a < start - TIME_EPS || part.b > end + TIME_EPS;
+            if uncovered || state.samples == 0 {
+                return Err(MonitorError::NotCovered {
+                    part: index + 1,
+                    a: part.a,
+                    b: part.b,
+                    start,
+                    end,
+                });
+            }
+            parts.push(PartVerdict {
+                part: index,
+                op: part.op,
+                interval: (part.a, part.b),
+                robustness: state.robustness,
+                satisfied: state.robustness >= 0.0,
+                reach_time: state.reach_time,
+                min_h: (part.op == Temporal::Always).then_some(state.robustness),
+                critical_time: state.critical_time,
+                samples: state.samples,
+            });
+        }
+        let robustness = parts
+            .iter()
+            .map(|p| p.robustness)
+            .fold(f64::INFINITY, f64::min);
+        Ok(Verdict {
+            satisfied: parts.iter().all(|p| p.satisfied),
+            robustness,
+            parts,
+        })
+    }
 }
 
 /// An Always part whose formula is violated at its window's start: Assumption 1 of the paper
@@ -227,30 +313,14 @@ pub fn window_start_violations(
     times: &[f64],
     states: &[f64],
 ) -> Vec<WindowStartViolation> {
-    let mut out = Vec::new();
-    if times.is_empty() {
-        return out;
-    }
-    let n = states.len() / times.len();
-    for (i, part) in task.parts().iter().enumerate() {
-        if part.op != Temporal::Always || part.formula.literals().is_empty() {
-            continue;
-        }
-        let Some(s) = times.iter().position(|&t| t >= part.a - 1e-9) else {
-            continue;
-        };
-        if times[s] > part.b + 1e-9 {
-            continue;
-        }
-        let value = part.formula.value(&states[s * n..(s + 1) * n]);
-        if value < 0.0 {
-            out.push(WindowStartViolation {
-                part: i,
-                interval: (part.a, part.b),
-                time: times[s],
-                value,
-            });
+    let mut monitor = OnlineMonitor::new(task);
+    if !times.is_empty() {
+        let n = states.len() / times.len();
+        for (t, x) in times.iter().zip(states.chunks(n.max(1))) {
+            if monitor.push(*t, x).is_err() {
+                break;
+            }
         }
     }
-    out
+    monitor.violations
 }

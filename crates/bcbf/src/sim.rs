@@ -148,9 +148,77 @@ pub enum SimError {
     /// Wrong initial state length or a bad duration.
     #[error("{0}")]
     Setup(String),
+    /// The run's sink failed (e.g. a file could not be written).
+    #[error("{0}")]
+    Sink(String),
 }
 
-/// Runs the closed loop from `x0` for `duration` seconds.
+/// The most control steps one run may have (`ceil(duration / dt)`), and the most monitor samples
+/// (`steps · substeps + 1`): beyond them a scenario is refused when it is loaded, and
+/// [`simulate_with`] refuses to start. A streamed run keeps none of its steps in memory, so these
+/// bound its time and its files rather than its memory.
+pub const MAX_STEPS: usize = 100_000_000;
+/// See [`MAX_STEPS`].
+pub const MAX_SAMPLES: usize = 1_000_000_000;
+/// The most control steps a run collected in memory ([`simulate`], [`Run`]) may have: about 0.85 kB
+/// each, so about 1.7 GB at the limit. Longer runs stream ([`simulate_with`]).
+pub const MAX_COLLECTED_STEPS: usize = 2_000_000;
+
+/// The number of control steps of a run of `duration` seconds at period `dt`, `ceil(duration /
+/// dt)`, checked: both must be positive and finite, and the count at most `limit`.
+pub fn step_count(duration: f64, dt: f64, limit: usize) -> Result<usize, String> {
+    if !(duration.is_finite() && duration > 0.0) {
+        return Err(format!(
+            "duration must be positive and finite, got {duration}"
+        ));
+    }
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(format!(
+            "controller.dt must be positive and finite, got {dt}"
+        ));
+    }
+    let steps = (duration / dt - 1e-9).ceil();
+    if !(steps <= limit as f64) {
+        return Err(format!(
+            "duration / controller.dt = {duration} / {dt} gives {steps:e} control steps; at most {limit} are supported"
+        ));
+    }
+    // Checked above: a finite count in 0..=limit.
+    Ok(steps as usize)
+}
+
+/// Receives a run as it goes ([`simulate_with`]): every monitor sample, every control step and
+/// every backup trajectory, in time order. A sink that fails (a full disk) stops the run with
+/// [`SimError::Sink`].
+pub trait RunSink {
+    /// A monitor sample: the state `x` at time `t` (the initial state, then every integration
+    /// substep).
+    fn sample(&mut self, t: f64, x: &[f64]) -> Result<(), String>;
+    /// A control step, after the filter ran and before the plant moves.
+    fn step(&mut self, index: usize, record: &StepRecord) -> Result<(), String>;
+    /// A backup trajectory of the step just reported.
+    fn backup(&mut self, record: &BackupRecord) -> Result<(), String>;
+}
+
+/// How a streamed run ended ([`simulate_with`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunEnd {
+    /// Control steps run.
+    pub steps: usize,
+    /// Monitor samples sent.
+    pub samples: usize,
+    /// The final state at the end time.
+    pub final_state: Vec<f64>,
+    /// The end time.
+    pub final_time: f64,
+    /// Fallback events over the run.
+    pub fallbacks: FallbackCounts,
+    /// Always parts violated at their window's start (Assumption 1), judged on the samples.
+    pub window_start_violations: Vec<crate::monitor::WindowStartViolation>,
+}
+
+/// Runs the closed loop from `x0` for `duration` seconds and returns it whole. Runs of more than
+/// [`MAX_COLLECTED_STEPS`] control steps are refused; stream them with [`simulate_with`].
 pub fn simulate<P: Plant + ?Sized, R: Reference + ?Sized>(
     plant: &P,
     filter: &mut SafetyFilter,
@@ -158,22 +226,12 @@ pub fn simulate<P: Plant + ?Sized, R: Reference + ?Sized>(
     x0: &[f64],
     duration: f64,
 ) -> Result<Run, SimError> {
-    let (n, m) = (plant.state_dim(), plant.input_dim());
-    if x0.len() != n {
-        return Err(SimError::Setup(format!(
-            "initial state has {} entries, the model has {n} states",
-            x0.len()
-        )));
-    }
-    if !(duration.is_finite() && duration > 0.0) {
-        return Err(SimError::Setup(format!(
-            "duration must be positive and finite, got {duration}"
-        )));
-    }
-    check_finite("state", 0, 0.0, x0)?;
-    let dt = filter.settings().dt;
+    let steps = step_count(duration, filter.settings().dt, MAX_COLLECTED_STEPS).map_err(|e| {
+        SimError::Setup(format!(
+            "{e} in a run kept in memory; stream longer runs (sim::simulate_with)"
+        ))
+    })?;
     let substeps = filter.settings().substeps;
-    let steps = (duration / dt - 1e-9).ceil() as usize;
     let mut run = Run {
         state_names: plant.state_names().to_vec(),
         input_names: plant.input_names().to_vec(),
@@ -181,15 +239,74 @@ pub fn simulate<P: Plant + ?Sized, R: Reference + ?Sized>(
         final_state: Vec::new(),
         final_time: 0.0,
         sample_times: Vec::with_capacity(steps * substeps + 1),
-        samples: Vec::with_capacity((steps * substeps + 1) * n),
+        samples: Vec::with_capacity((steps * substeps + 1) * plant.state_dim()),
         backups: Vec::new(),
         fallbacks: FallbackCounts::default(),
         window_start_violations: Vec::new(),
     };
+    let end = simulate_with(plant, filter, reference, x0, duration, &mut run)?;
+    run.final_state = end.final_state;
+    run.final_time = end.final_time;
+    run.fallbacks = end.fallbacks;
+    run.window_start_violations = end.window_start_violations;
+    Ok(run)
+}
+
+impl RunSink for Run {
+    fn sample(&mut self, t: f64, x: &[f64]) -> Result<(), String> {
+        self.sample_times.push(t);
+        self.samples.extend_from_slice(x);
+        Ok(())
+    }
+    fn step(&mut self, _index: usize, record: &StepRecord) -> Result<(), String> {
+        self.steps.push(record.clone());
+        Ok(())
+    }
+    fn backup(&mut self, record: &BackupRecord) -> Result<(), String> {
+        self.backups.push(record.clone());
+        Ok(())
+    }
+}
+
+/// Runs the closed loop from `x0` for `duration` seconds, handing every sample, step and backup
+/// trajectory to `sink` as it goes; nothing of the run is kept here but the current state, so
+/// memory does not grow with the run's length. Assumption 1 is judged on the fly
+/// ([`crate::monitor::OnlineMonitor`]).
+pub fn simulate_with<P: Plant + ?Sized, R: Reference + ?Sized>(
+    plant: &P,
+    filter: &mut SafetyFilter,
+    reference: &R,
+    x0: &[f64],
+    duration: f64,
+    sink: &mut dyn RunSink,
+) -> Result<RunEnd, SimError> {
+    let (n, m) = (plant.state_dim(), plant.input_dim());
+    if x0.len() != n {
+        return Err(SimError::Setup(format!(
+            "initial state has {} entries, the model has {n} states",
+            x0.len()
+        )));
+    }
+    let dt = filter.settings().dt;
+    let substeps = filter.settings().substeps;
+    let steps = step_count(duration, dt, MAX_STEPS).map_err(SimError::Setup)?;
+    if steps.saturating_mul(substeps) >= MAX_SAMPLES {
+        return Err(SimError::Setup(format!(
+            "{steps} control steps of {substeps} substeps exceed the {MAX_SAMPLES} monitor samples supported"
+        )));
+    }
+    check_finite("state", 0, 0.0, x0)?;
+    let sink_err = SimError::Sink;
+    let mut starts = crate::monitor::OnlineMonitor::new(filter.task());
+    let mut fallbacks = FallbackCounts::default();
     let mut x = x0.to_vec();
     let (mut u, mut u_ref, mut next) = (vec![0.0; m], vec![0.0; m], vec![0.0; n]);
-    run.sample_times.push(0.0);
-    run.samples.extend_from_slice(&x);
+    let mut samples = 1;
+    let mut final_time = 0.0;
+    starts
+        .push(0.0, &x)
+        .map_err(|e| SimError::Setup(e.to_string()))?;
+    sink.sample(0.0, &x).map_err(sink_err)?;
     for step in 0..steps {
         let t = step as f64 * dt;
         let h = (dt).min(duration - t);
@@ -199,9 +316,8 @@ pub fn simulate<P: Plant + ?Sized, R: Reference + ?Sized>(
         let report = filter.step(plant, t, &x, &u_ref, &mut u);
         let step_time = started.elapsed();
         check_finite("filtered input", step, t, &u)?;
-        run.fallbacks.add(&report.events);
-        record_backups(&mut run, filter, step, t, report.brake);
-        run.steps.push(StepRecord {
+        fallbacks.add(&report.events);
+        let record = StepRecord {
             t,
             x: x.clone(),
             u: u.clone(),
@@ -221,25 +337,35 @@ pub fn simulate<P: Plant + ?Sized, R: Reference + ?Sized>(
             backup_time: report.backup_time,
             filter_time: report.filter_time,
             step_time,
-        });
+        };
+        sink.step(step, &record).map_err(sink_err)?;
+        send_backups(sink, filter, step, t, report.brake).map_err(sink_err)?;
         let sub = h / substeps as f64;
         for s in 0..substeps {
             plant.step(&x, &u, sub, &mut next);
             std::mem::swap(&mut x, &mut next);
             check_finite("state", step + 1, t + (s + 1) as f64 * sub, &x)?;
-            run.sample_times.push(if s + 1 == substeps {
+            let ts = if s + 1 == substeps {
                 t + h
             } else {
                 t + (s + 1) as f64 * sub
-            });
-            run.samples.extend_from_slice(&x);
+            };
+            starts
+                .push(ts, &x)
+                .map_err(|e| SimError::Setup(e.to_string()))?;
+            sink.sample(ts, &x).map_err(sink_err)?;
+            samples += 1;
+            final_time = ts;
         }
     }
-    run.final_time = run.sample_times.last().copied().unwrap_or(0.0);
-    run.window_start_violations =
-        crate::monitor::window_start_violations(filter.task(), &run.sample_times, &run.samples);
-    run.final_state = x;
-    Ok(run)
+    Ok(RunEnd {
+        steps,
+        samples,
+        final_state: x,
+        final_time,
+        fallbacks,
+        window_start_violations: starts.violations().to_vec(),
+    })
 }
 
 fn check_finite(what: &'static str, step: usize, t: f64, v: &[f64]) -> Result<(), SimError> {
@@ -275,22 +401,27 @@ fn active_parts(filter: &SafetyFilter, t: f64) -> Vec<usize> {
     active
 }
 
-fn record_backups(run: &mut Run, filter: &SafetyFilter, step: usize, t: f64, brake: bool) {
-    let mut push = |part: Option<usize>, plan: &crate::backup::BackupPlan| {
-        run.backups.push(BackupRecord {
-            step,
-            part,
-            start_time: plan.start_time,
-            stage_dt: plan.stage_dt,
-            states: plan.states.clone(),
-        })
+fn send_backups(
+    sink: &mut dyn RunSink,
+    filter: &SafetyFilter,
+    step: usize,
+    t: f64,
+    brake: bool,
+) -> Result<(), String> {
+    let record = |part: Option<usize>, plan: &crate::backup::BackupPlan| BackupRecord {
+        step,
+        part,
+        start_time: plan.start_time,
+        stage_dt: plan.stage_dt,
+        states: plan.states.clone(),
     };
     for b in filter.backups() {
         if let (true, Some(plan)) = (filter.is_running(b, t), b.plan()) {
-            push(Some(b.part), plan);
+            sink.backup(&record(Some(b.part), plan))?;
         }
     }
     if brake {
-        push(None, filter.brake_plan());
+        sink.backup(&record(None, filter.brake_plan()))?;
     }
+    Ok(())
 }
