@@ -4,6 +4,23 @@
 //! Exit status: 0 when the run completed and the monitor says the task holds, 1 when it completed
 //! and the task is violated, 2 on bad input or an internal failure.
 
+/// `print!` that ignores a closed standard output (`bcbf check | head -1`) instead of panicking;
+/// the exit status stays the command's own.
+macro_rules! print {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stdout(), $($t)*);
+    }};
+}
+
+/// `println!` that ignores a closed standard output, as [`print!`] does.
+macro_rules! println {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
 mod figures;
 mod output;
 mod summary;
@@ -228,7 +245,9 @@ struct Plots {
     backup_every: usize,
 }
 
-/// Runs a scenario; `Ok(satisfied)` when it completed.
+/// Runs a scenario; `Ok(satisfied)` when it completed. The data files are written as the run
+/// goes and the monitor judges its samples on the fly, so memory does not grow with the run's
+/// length; the figures are drawn from a decimated copy (`output::PlotKeep`).
 fn run(
     path: Option<PathBuf>,
     out: &std::path::Path,
@@ -241,35 +260,66 @@ fn run(
     let mut filter = scenario
         .filter()
         .with_context(|| format!("scenario {}", scenario.name))?;
-    let run = scenario
-        .simulate(&mut filter)
-        .with_context(|| format!("simulating scenario {}", scenario.name))?;
-    for w in &run.window_start_violations {
-        eprintln!("bcbf: warning: {w}");
-    }
-    let verdict = monitor::evaluate(&scenario.task, &run.sample_times, &run.samples)
-        .context("monitoring the closed-loop trajectory")?;
-    let mut timings = vec![summary::RunTimings::of(&run)];
-    for _ in 1..repeat {
-        let again = scenario.simulate(&mut scenario.filter()?)?;
-        anyhow::ensure!(
-            again.final_state == run.final_state,
-            "a repeated run ended elsewhere ({:?} against {:?}): the closed loop is not deterministic",
-            again.final_state,
-            run.final_state
-        );
-        timings.push(summary::RunTimings::of(&again));
-    }
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
-    output::write_trajectory(&out.join("trajectory.csv"), &run)?;
-    output::write_backups(&out.join("backups.csv"), &run)?;
-    let parts: Vec<(usize, bool)> = (scenario.task.parts().iter().enumerate())
-        .map(|(i, p)| (i, p.op == bcbf::spec::Temporal::Eventually))
-        .collect();
-    output::write_steps(&out.join("steps.csv"), &run, &parts)?;
-    output::write_samples(&out.join("samples.csv"), &run)?;
-    let mut json = summary::json(&scenario, &run, &verdict);
+    let steps = bcbf::sim::step_count(
+        scenario.duration,
+        scenario.settings.dt,
+        bcbf::sim::MAX_STEPS,
+    )
+    .map_err(|e| anyhow::anyhow!("duration: {e}"))?;
+    let plant = scenario.plant.as_ref();
+    let keep = plots.as_ref().map(|p| {
+        output::PlotKeep::new(
+            plant.state_names(),
+            plant.input_names(),
+            steps,
+            scenario.settings.substeps,
+            p.backup_every,
+        )
+    });
+    let mut writer = output::RunWriter::create(
+        out,
+        &scenario.task,
+        (plant.state_names(), plant.input_names()),
+        keep,
+        progress_bar(steps, quiet),
+    )?;
+    let end = bcbf::sim::simulate_with(
+        plant,
+        &mut filter,
+        &scenario.reference,
+        &scenario.initial_state,
+        scenario.duration,
+        &mut writer,
+    )
+    .with_context(|| format!("simulating scenario {}", scenario.name))?;
+    for w in &end.window_start_violations {
+        eprintln!("bcbf: warning: {w}");
+    }
+    let final_state = end.final_state.clone();
+    let (verdict, stats, plot_run) = writer.finish(end)?;
+    let mut timings = summary::RepeatTimings::default();
+    timings.add(&stats.timings);
+    for _ in 1..repeat {
+        let mut sink = output::TimingsOnly::default();
+        let again = bcbf::sim::simulate_with(
+            plant,
+            &mut scenario.filter()?,
+            &scenario.reference,
+            &scenario.initial_state,
+            scenario.duration,
+            &mut sink,
+        )?;
+        anyhow::ensure!(
+            again.final_state == final_state,
+            "a repeated run ended elsewhere ({:?} against {:?}): the closed loop is not deterministic",
+            again.final_state,
+            final_state
+        );
+        timings.add(&sink.timings);
+    }
+    let mut json = summary::json(&scenario, &stats, &verdict);
     json["solver"] = summary::solver_json(&filter, &scenario.task).into();
     if repeat > 1 {
         json["timing_us"]["repeat"] = summary::repeat_json(&timings);
@@ -280,12 +330,12 @@ fn run(
     if quiet {
         println!("{}", summary::verdict_line(&verdict));
     } else {
-        print!("{}", summary::human(&scenario, &run, &verdict, out));
+        print!("{}", summary::human(&scenario, &stats, &verdict, out));
         if repeat > 1 {
             print!("{}", summary::repeat_lines(&timings));
         }
     }
-    if let Some(plots) = plots {
+    if let (Some(plots), Some(run)) = (plots, plot_run) {
         let data = bcbf_plot::RunData {
             name: &scenario.name,
             task: &scenario.task,
@@ -297,4 +347,22 @@ fn run(
         figures::write(out, &data, &json, plots.backup_every, quiet);
     }
     Ok(verdict.satisfied)
+}
+
+/// A progress bar on stderr for a run of `steps` control steps, when stderr is a terminal, the
+/// run is long enough to watch (over 10,000 steps) and not `--quiet`.
+fn progress_bar(steps: usize, quiet: bool) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if quiet || steps <= 10_000 || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(steps as u64);
+    let style = indicatif::ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}, {eta} left)",
+    )
+    .map(|s| s.progress_chars("=> "));
+    if let Ok(style) = style {
+        bar.set_style(style);
+    }
+    Some(bar)
 }

@@ -3,74 +3,168 @@
 use bcbf::filter::SafetyFilter;
 use bcbf::monitor::Verdict;
 use bcbf::scenario::Scenario;
-use bcbf::sim::Run;
+use bcbf::sim::RunEnd;
 use bcbf::spec::{Task, Temporal};
 use serde_json::{json, Value};
 use std::fmt::Write;
 use std::path::Path;
 use std::time::Duration;
 
-/// `{median, p95, max}` of durations, in microseconds.
-pub fn stats_us(samples: impl Iterator<Item = Duration>) -> Value {
-    let mut v: Vec<f64> = samples.map(|d| d.as_secs_f64() * 1e6).collect();
-    if v.is_empty() {
-        return json!({ "median": null, "p95": null, "max": null });
+/// Per-step wall times of one phase in a histogram of fixed size, so that a run's timing
+/// statistics take the same memory however long it runs: logarithmic bins of 0.1 % from 0.01 µs
+/// to 100 s (any quantile within 0.05 % of the exact one), and the exact maximum.
+#[derive(Debug, Clone)]
+pub struct Histogram {
+    counts: Vec<u32>,
+    total: u64,
+    max: f64,
+}
+
+/// The histogram's lowest bin edge (µs) and its bin ratio.
+const BIN_LOW_US: f64 = 0.01;
+const BIN_RATIO: f64 = 1.001;
+const BINS: usize = 23_030; // ln(1e10) / ln(1.001): up to 1e8 µs
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Histogram {
+            counts: vec![0; BINS],
+            total: 0,
+            max: f64::NEG_INFINITY,
+        }
     }
-    v.sort_by(f64::total_cmp);
-    let pick = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-    json!({ "median": pick(0.5), "p95": pick(0.95), "max": v[v.len() - 1] })
+}
+
+impl Histogram {
+    /// Adds one duration.
+    pub fn push(&mut self, d: Duration) {
+        let us = d.as_secs_f64() * 1e6;
+        let bin = (us / BIN_LOW_US).ln() / BIN_RATIO.ln();
+        // A finite bin in 0..BINS: the logarithm is clamped before the conversion.
+        let bin = if bin.is_finite() {
+            bin.clamp(0.0, (BINS - 1) as f64) as usize
+        } else {
+            0
+        };
+        self.counts[bin] = self.counts[bin].saturating_add(1);
+        self.total += 1;
+        self.max = self.max.max(us);
+    }
+
+    /// Adds every count of `other`.
+    pub fn merge(&mut self, other: &Histogram) {
+        for (c, o) in self.counts.iter_mut().zip(&other.counts) {
+            *c = c.saturating_add(*o);
+        }
+        self.total += other.total;
+        self.max = self.max.max(other.max);
+    }
+
+    /// The `q`-quantile (µs): the centre of the bin holding the sample of rank
+    /// `round((count − 1) q)`, or `None` when empty.
+    pub fn quantile(&self, q: f64) -> Option<f64> {
+        if self.total == 0 {
+            return None;
+        }
+        let rank = ((self.total - 1) as f64 * q.clamp(0.0, 1.0)).round();
+        let mut seen = 0.0;
+        for (i, &c) in self.counts.iter().enumerate() {
+            seen += f64::from(c);
+            if seen > rank {
+                let centre = BIN_LOW_US * BIN_RATIO.powf(i as f64 + 0.5);
+                return Some(centre.min(self.max));
+            }
+        }
+        Some(self.max)
+    }
+
+    /// `{median, p95, max}` in microseconds (`null` when empty).
+    pub fn stats(&self) -> Value {
+        if self.total == 0 {
+            return json!({ "median": null, "p95": null, "max": null });
+        }
+        json!({ "median": self.quantile(0.5), "p95": self.quantile(0.95), "max": self.max })
+    }
 }
 
 /// The per-step phase timings of one closed-loop run.
+#[derive(Debug, Clone, Default)]
 pub struct RunTimings {
-    step: Vec<Duration>,
-    backup: Vec<Duration>,
-    filter: Vec<Duration>,
+    step: Histogram,
+    backup: Histogram,
+    filter: Histogram,
 }
 
 impl RunTimings {
-    /// The timings of `run`'s steps.
-    pub fn of(run: &Run) -> Self {
-        RunTimings {
-            step: run.steps.iter().map(|s| s.step_time).collect(),
-            backup: run.steps.iter().map(|s| s.backup_time).collect(),
-            filter: run.steps.iter().map(|s| s.filter_time).collect(),
-        }
+    /// Adds one control step's phase times.
+    pub fn push(&mut self, record: &bcbf::sim::StepRecord) {
+        self.step.push(record.step_time);
+        self.backup.push(record.backup_time);
+        self.filter.push(record.filter_time);
     }
 
-    fn phase(&self, phase: &str) -> &[Duration] {
+    fn phase(&self, phase: &str) -> &Histogram {
         match phase {
             "step" => &self.step,
             "backup" => &self.backup,
             _ => &self.filter,
         }
     }
+
+    /// `timing_us`: `{step, backup, filter}`, each `{median, p95, max}`.
+    pub fn json(&self) -> Value {
+        json!({
+            "step": self.step.stats(),
+            "backup": self.backup.stats(),
+            "filter": self.filter.stats(),
+        })
+    }
+}
+
+/// The timings of `--repeat N`: all steps of all runs pooled, and each run's medians.
+#[derive(Debug, Clone, Default)]
+pub struct RepeatTimings {
+    runs: usize,
+    pooled: RunTimings,
+    medians: [Vec<f64>; 3],
+}
+
+impl RepeatTimings {
+    /// Adds one run.
+    pub fn add(&mut self, run: &RunTimings) {
+        self.runs += 1;
+        for (k, phase) in ["step", "backup", "filter"].iter().enumerate() {
+            if let Some(m) = run.phase(phase).quantile(0.5) {
+                self.medians[k].push(m);
+            }
+        }
+        self.pooled.step.merge(&run.step);
+        self.pooled.backup.merge(&run.backup);
+        self.pooled.filter.merge(&run.filter);
+    }
 }
 
 /// `timing_us.repeat` for `--repeat N`: per phase, the statistics of all steps of all runs pooled,
 /// and the spread (min, median, max) of the runs' medians.
-pub fn repeat_json(runs: &[RunTimings]) -> Value {
-    let mut out = json!({ "runs": runs.len() });
-    for phase in ["step", "backup", "filter"] {
-        let pooled = stats_us(runs.iter().flat_map(|r| r.phase(phase).iter().copied()));
-        let mut medians: Vec<f64> = runs
-            .iter()
-            .filter_map(|r| stats_us(r.phase(phase).iter().copied())["median"].as_f64())
-            .collect();
+pub fn repeat_json(runs: &RepeatTimings) -> Value {
+    let mut out = json!({ "runs": runs.runs });
+    for (k, phase) in ["step", "backup", "filter"].iter().enumerate() {
+        let pooled = runs.pooled.phase(phase).stats();
+        let mut medians = runs.medians[k].clone();
         medians.sort_by(f64::total_cmp);
         let spread = match medians.as_slice() {
             [] => json!({ "min": null, "median": null, "max": null }),
             v => json!({ "min": v[0], "median": v[(v.len() - 1) / 2], "max": v[v.len() - 1] }),
         };
-        out[phase] = json!({ "pooled": pooled, "run_medians": spread });
+        out[*phase] = json!({ "pooled": pooled, "run_medians": spread });
     }
     out
 }
 
 /// The printed lines for `--repeat N`.
-pub fn repeat_lines(runs: &[RunTimings]) -> String {
+pub fn repeat_lines(runs: &RepeatTimings) -> String {
     let v = repeat_json(runs);
-    let mut s = format!("over {} runs (µs per step):\n", runs.len());
+    let mut s = format!("over {} runs (µs per step):\n", runs.runs);
     for phase in ["step", "backup", "filter"] {
         let (p, m) = (&v[phase]["pooled"], &v[phase]["run_medians"]);
         let f = |x: &Value, k: &str| x[k].as_f64().unwrap_or(f64::NAN);
@@ -136,10 +230,22 @@ pub fn verdict_json(task: &Task, verdict: &Verdict, samples: usize) -> Value {
     })
 }
 
+/// What a streamed run leaves for its summary.
+#[derive(Debug, Clone)]
+pub struct RunStats {
+    /// How the run ended.
+    pub end: RunEnd,
+    /// Its per-step timings.
+    pub timings: RunTimings,
+    /// Steps where the filter changed the reference input (by more than 1e-6).
+    pub filter_modified_steps: usize,
+}
+
 /// The content of `summary.json`.
-pub fn json(scenario: &Scenario, run: &Run, verdict: &Verdict) -> Value {
+pub fn json(scenario: &Scenario, run: &RunStats, verdict: &Verdict) -> Value {
     let parts = parts_json(&scenario.task, verdict);
     let fallbacks: serde_json::Map<String, Value> = run
+        .end
         .fallbacks
         .entries()
         .iter()
@@ -153,24 +259,20 @@ pub fn json(scenario: &Scenario, run: &Run, verdict: &Verdict) -> Value {
         "robustness": num(verdict.robustness),
         "parts": parts,
         "fallbacks": fallbacks,
-        "warnings": run.window_start_violations.iter().map(|w| json!({
+        "warnings": run.end.window_start_violations.iter().map(|w| json!({
             "part": w.part + 1,
             "kind": "window_start_violation",
             "time": w.time,
             "value": w.value,
             "message": w.to_string(),
         })).collect::<Vec<_>>(),
-        "timing_us": {
-            "step": stats_us(run.steps.iter().map(|s| s.step_time)),
-            "backup": stats_us(run.steps.iter().map(|s| s.backup_time)),
-            "filter": stats_us(run.steps.iter().map(|s| s.filter_time)),
-        },
-        "steps": run.steps.len(),
+        "timing_us": run.timings.json(),
+        "steps": run.end.steps,
         "dt": scenario.settings.dt,
         "duration": scenario.duration,
-        "monitor_samples": run.sample_times.len(),
-        "filter_modified_steps": run.steps.iter().filter(|s| s.u.iter().zip(&s.u_ref).any(|(a, b)| (a - b).abs() > 1e-6)).count(),
-        "final_state": run.final_state,
+        "monitor_samples": run.end.samples,
+        "filter_modified_steps": run.filter_modified_steps,
+        "final_state": run.end.final_state,
     })
 }
 
@@ -212,21 +314,22 @@ pub fn verdict_line(verdict: &Verdict) -> String {
 }
 
 /// The printed summary.
-pub fn human(scenario: &Scenario, run: &Run, verdict: &Verdict, out: &Path) -> String {
+pub fn human(scenario: &Scenario, run: &RunStats, verdict: &Verdict, out: &Path) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
         "scenario {} ({}): {} steps of {} s, monitor on {} samples",
         scenario.name,
         scenario.plant.name(),
-        run.steps.len(),
+        run.end.steps,
         scenario.settings.dt,
-        run.sample_times.len()
+        run.end.samples
     );
     let _ = writeln!(s, "task: {}", scenario.task);
     let _ = writeln!(s, "{}", verdict_line(verdict));
     s.push_str(&part_lines(&scenario.task, verdict));
     let events: Vec<String> = run
+        .end
         .fallbacks
         .entries()
         .iter()

@@ -91,6 +91,7 @@ pub mod dynamics;
 pub mod fallback;
 pub mod filter;
 pub mod lang;
+pub mod messages;
 pub mod monitor;
 pub mod scenario;
 pub mod sensitivity;

@@ -167,20 +167,26 @@ pub const MAX_COLLECTED_STEPS: usize = 2_000_000;
 /// The number of control steps of a run of `duration` seconds at period `dt`, `ceil(duration /
 /// dt)`, checked: both must be positive and finite, and the count at most `limit`.
 pub fn step_count(duration: f64, dt: f64, limit: usize) -> Result<usize, String> {
+    use crate::messages::number;
     if !(duration.is_finite() && duration > 0.0) {
         return Err(format!(
-            "duration must be positive and finite, got {duration}"
+            "must be positive and finite, got {}",
+            number(duration)
         ));
     }
     if !(dt.is_finite() && dt > 0.0) {
         return Err(format!(
-            "controller.dt must be positive and finite, got {dt}"
+            "controller.dt must be positive and finite, got {}",
+            number(dt)
         ));
     }
     let steps = (duration / dt - 1e-9).ceil();
-    if !(steps <= limit as f64) {
+    if steps.is_nan() || steps > limit as f64 {
         return Err(format!(
-            "duration / controller.dt = {duration} / {dt} gives {steps:e} control steps; at most {limit} are supported"
+            "{} s at controller.dt = {} s is {} control steps; must be ≤ {limit}",
+            number(duration),
+            number(dt),
+            number(steps),
         ));
     }
     // Checked above: a finite count in 0..=limit.
@@ -289,10 +295,11 @@ pub fn simulate_with<P: Plant + ?Sized, R: Reference + ?Sized>(
     }
     let dt = filter.settings().dt;
     let substeps = filter.settings().substeps;
-    let steps = step_count(duration, dt, MAX_STEPS).map_err(SimError::Setup)?;
+    let steps = step_count(duration, dt, MAX_STEPS)
+        .map_err(|e| SimError::Setup(format!("duration: {e}")))?;
     if steps.saturating_mul(substeps) >= MAX_SAMPLES {
         return Err(SimError::Setup(format!(
-            "{steps} control steps of {substeps} substeps exceed the {MAX_SAMPLES} monitor samples supported"
+            "{steps} control steps of {substeps} substeps are too many monitor samples; must be < {MAX_SAMPLES}"
         )));
     }
     check_finite("state", 0, 0.0, x0)?;

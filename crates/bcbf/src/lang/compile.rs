@@ -84,6 +84,11 @@ pub(crate) struct Compiler<'a> {
     text: &'a str,
     vars: &'a Variables,
     lets: Vec<LetDef>,
+    /// Each `let`'s index in `lets`, by name: duplicate and use checks in constant time, so that
+    /// a program of many `let`s compiles in linear time.
+    let_index: std::collections::HashMap<String, usize>,
+    /// The byte offset and 1-based line of the last `let` seen, to count lines incrementally.
+    line_cursor: (usize, usize),
 }
 
 type Res<T> = Result<T, LangError>;
@@ -94,6 +99,8 @@ impl<'a> Compiler<'a> {
             text,
             vars,
             lets: Vec::new(),
+            let_index: std::collections::HashMap::new(),
+            line_cursor: (0, 1),
         }
     }
 
@@ -175,7 +182,7 @@ impl<'a> Compiler<'a> {
                     format!("`{}` is a function; give the `let` another name", l.name),
                 ));
             }
-            if let Some(prev) = self.lets.iter().find(|d| d.name == l.name) {
+            if let Some(prev) = self.let_def(&l.name) {
                 return Err(self.err(
                     at,
                     format!(
@@ -185,7 +192,8 @@ impl<'a> Compiler<'a> {
                 ));
             }
             let literals = self.formula(&l.body, Place::Let)?;
-            let line = LangError::at(self.text, at, "").line;
+            let line = self.line_of(at);
+            self.let_index.insert(l.name.clone(), self.lets.len());
             self.lets.push(LetDef {
                 name: l.name.clone(),
                 line,
@@ -193,6 +201,28 @@ impl<'a> Compiler<'a> {
             });
         }
         Ok(())
+    }
+
+    /// The `let` called `name`, if one is defined.
+    fn let_def(&self, name: &str) -> Option<&LetDef> {
+        self.let_index.get(name).map(|&i| &self.lets[i])
+    }
+
+    /// The 1-based line of byte `offset`, counted on from the last offset asked for (the `let`s
+    /// come in order), so that all of them together cost one pass over the text.
+    fn line_of(&mut self, offset: usize) -> usize {
+        let (from, line) = self.line_cursor;
+        let offset = offset.min(self.text.len());
+        let line = if offset >= from {
+            line + self.text.as_bytes()[from..offset]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count()
+        } else {
+            LangError::at(self.text, offset, "").line
+        };
+        self.line_cursor = (offset, line);
+        line
     }
 
     /// The task level: a conjunction of temporal parts, possibly grouped by parentheses.
@@ -388,7 +418,7 @@ impl<'a> Compiler<'a> {
                 },
             )),
             Kind::Ident(name) => {
-                if let Some(def) = self.lets.iter().find(|d| &d.name == name) {
+                if let Some(def) = self.let_def(name) {
                     return Ok(def.literals.clone());
                 }
                 if self.vars.state_names().contains(name) || self.vars.vector(name).is_some() {
@@ -441,8 +471,12 @@ impl<'a> Compiler<'a> {
         let lets = if self.lets.is_empty() {
             String::new()
         } else {
-            let names: Vec<&str> = self.lets.iter().map(|d| d.name.as_str()).collect();
-            format!("; the `let`s defined so far are {}", names.join(", "))
+            let names: Vec<&str> = self.lets.iter().take(10).map(|d| d.name.as_str()).collect();
+            let more = match self.lets.len().saturating_sub(names.len()) {
+                0 => String::new(),
+                k => format!(" and {k} more"),
+            };
+            format!("; the `let`s defined so far are {}{more}", names.join(", "))
         };
         self.err(
             at,
@@ -588,7 +622,7 @@ impl<'a> Compiler<'a> {
                     }
                     return self.checked(Expr::Vector(items), at);
                 }
-                if self.lets.iter().any(|d| &d.name == name) {
+                if self.let_def(name).is_some() {
                     return Err(self.err(
                         at,
                         format!(

@@ -243,6 +243,7 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
             ),
         ));
     }
+    check_run_size(duration, &settings).map_err(|message| invalid("duration", message))?;
     Ok(Scenario {
         name: file.name.clone(),
         plant,
@@ -334,4 +335,21 @@ fn solver_settings_from(f: &SolverFile) -> Result<SolverSettings, crate::setting
         max_iterations: f.max_iterations,
         qp_tolerance: f.qp_tolerance,
     })
+}
+
+/// The run's size within what this build supports: at most [`crate::sim::MAX_STEPS`] control
+/// steps and [`crate::sim::MAX_SAMPLES`] monitor samples.
+fn check_run_size(duration: f64, settings: &Settings) -> Result<(), String> {
+    use crate::sim::{step_count, MAX_SAMPLES, MAX_STEPS};
+    let steps = step_count(duration, settings.dt, MAX_STEPS)?;
+    if steps.saturating_mul(settings.substeps) >= MAX_SAMPLES {
+        return Err(format!(
+            "{} s at controller.dt = {} s with sim.substeps = {} is {steps} × {} monitor samples; must be < {MAX_SAMPLES}",
+            crate::messages::number(duration),
+            crate::messages::number(settings.dt),
+            settings.substeps,
+            settings.substeps,
+        ));
+    }
+    Ok(())
 }
