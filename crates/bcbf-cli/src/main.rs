@@ -154,6 +154,14 @@ fn main() -> ExitCode {
     }
 }
 
+/// How messages name the scenario: its file, or the built-in default.
+fn source_name(path: &Option<PathBuf>) -> String {
+    path.as_ref().map_or_else(
+        || "<built-in paper scenario>".to_string(),
+        |p| p.display().to_string(),
+    )
+}
+
 /// Loads a scenario from a file or the built-in default, with overrides.
 fn load_scenario(path: &Option<PathBuf>, set: &[String]) -> Result<Scenario> {
     Ok(match path {
@@ -170,9 +178,7 @@ fn load_scenario(path: &Option<PathBuf>, set: &[String]) -> Result<Scenario> {
 /// backup schedule), then the task and its schedule, without simulating.
 fn check(path: Option<PathBuf>, set: &[String]) -> Result<()> {
     let scenario = load_scenario(&path, set)?;
-    scenario
-        .filter()
-        .with_context(|| format!("scenario {}", scenario.name))?;
+    scenario.filter().with_context(|| source_name(&path))?;
     print!("{}", summary::schedule(&scenario));
     for w in scenario.initial_violations() {
         println!("warning: {w}");
@@ -257,9 +263,7 @@ fn run(
     plots: Option<Plots>,
 ) -> Result<bool> {
     let scenario = load_scenario(&path, set)?;
-    let mut filter = scenario
-        .filter()
-        .with_context(|| format!("scenario {}", scenario.name))?;
+    let mut filter = scenario.filter().with_context(|| source_name(&path))?;
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
     let steps = bcbf::sim::step_count(
@@ -293,7 +297,7 @@ fn run(
         scenario.duration,
         &mut writer,
     )
-    .with_context(|| format!("simulating scenario {}", scenario.name))?;
+    .with_context(|| format!("{}: simulating", source_name(&path)))?;
     for w in &end.window_start_violations {
         eprintln!("bcbf: warning: {w}");
     }

@@ -40,8 +40,8 @@ impl Histogram {
     pub fn push(&mut self, d: Duration) {
         let us = d.as_secs_f64() * 1e6;
         let bin = (us / BIN_LOW_US).ln() / BIN_RATIO.ln();
-        // A finite bin in 0..BINS: the logarithm is clamped before the conversion.
         let bin = if bin.is_finite() {
+            // Float checked: a finite bin clamped into 0..BINS before the conversion.
             bin.clamp(0.0, (BINS - 1) as f64) as usize
         } else {
             0

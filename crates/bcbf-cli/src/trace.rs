@@ -24,15 +24,34 @@ impl Trace {
             .trim(csv::Trim::All)
             .from_path(path)
             .with_context(|| format!("cannot read trace {}", path.display()))?;
-        let header = reader
-            .headers()
-            .with_context(|| format!("{}: no header row", path.display()))?
-            .clone();
+        let header = match reader.headers() {
+            Ok(h) => h.clone(),
+            Err(e) if matches!(e.kind(), csv::ErrorKind::Utf8 { .. }) => bail!(
+                "{}: the header is not UTF-8 text; save the trace as UTF-8 ({e})",
+                path.display()
+            ),
+            Err(e) => bail!("{}: cannot read the header row: {e}", path.display()),
+        };
+        if header.is_empty() || (header.len() == 1 && header.get(0) == Some("")) {
+            bail!("{}: no header row", path.display());
+        }
+        let mut seen = std::collections::HashMap::new();
+        for (i, name) in header.iter().enumerate() {
+            if let Some(j) = seen.insert(name, i) {
+                bail!(
+                    "{}: column `{}` appears twice in the header (columns {} and {}); each column must be named once",
+                    path.display(),
+                    bcbf::messages::shorten(name),
+                    j + 1,
+                    i + 1
+                );
+            }
+        }
         let Some(t_col) = header.iter().position(|h| h == "t") else {
             bail!(
                 "{}: the header has no column `t` (columns: {})",
                 path.display(),
-                header.iter().collect::<Vec<_>>().join(", ")
+                bcbf::messages::shorten(&header.iter().collect::<Vec<_>>().join(", "))
             );
         };
         let mut records = Vec::new();
@@ -95,11 +114,12 @@ impl Trace {
 
 fn cell(record: &csv::StringRecord, col: usize) -> Result<f64> {
     let text = record.get(col).unwrap_or("");
+    let shown = || bcbf::messages::shorten(text);
     let v: f64 = text
         .parse()
-        .with_context(|| format!("`{text}` is not a number"))?;
+        .with_context(|| format!("`{}` is not a number", shown()))?;
     if !v.is_finite() {
-        bail!("`{text}` is not a finite number");
+        bail!("`{}` is not a finite number", shown());
     }
     Ok(v)
 }

@@ -12,6 +12,7 @@
 //! by the solver [`SolverSettings::qp`] chooses (the dense active-set solver by default); its
 //! fallback on infeasibility is in [`crate::fallback`].
 
+use crate::messages::number;
 use crate::backup::{
     target_centre, validate_feedback_parts, BackupPlan, BackupStatus, BrakeBackup,
     EventuallyBackup, FeedbackBackup, MpcBackup, Schedule,
@@ -327,7 +328,10 @@ pub enum FilterError {
         plant: String,
     },
     /// An Eventually part violates `a − t₀ ≤ T ≤ b − t₀`.
-    #[error("part {part} (task.{index}) F[{a}, {b}]: the backup horizon controller.horizon = {horizon} must satisfy a − t₀ ≤ T ≤ b − t₀, here [{lo}, {hi}] with t₀ = max(a − lead, 0) = {t0} (docs/method.md, the contractive horizon); change controller.horizon or the part's lead")]
+    #[error(
+        "part {part} (task.{index}) F[{}, {}]: the backup horizon controller.horizon = {} must satisfy a − t₀ ≤ T ≤ b − t₀, here [{}, {}] with t₀ = max(a − lead, 0) = {} (docs/method.md, the contractive horizon); change controller.horizon or the part's lead",
+        number(*.a), number(*.b), number(*.horizon), number(*.lo), number(*.hi), number(*.t0)
+    )]
     Inconsistent {
         /// 1-based part number.
         part: usize,

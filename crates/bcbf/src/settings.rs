@@ -64,13 +64,28 @@ impl InputBounds {
             ));
         }
         for (i, (l, u)) in self.lower.iter().zip(&self.upper).enumerate() {
-            if !l.is_finite() || !u.is_finite() {
-                return Err(err("input", format!("bounds of input {i} must be finite")));
+            let number = crate::messages::number;
+            let k = i + 1;
+            if !l.is_finite() {
+                return Err(err(
+                    "input.lower",
+                    format!("entry {k} (input {k}) must be finite, got {}", number(*l)),
+                ));
+            }
+            if !u.is_finite() {
+                return Err(err(
+                    "input.upper",
+                    format!("entry {k} (input {k}) must be finite, got {}", number(*u)),
+                ));
             }
             if l >= u {
                 return Err(err(
-                    "input",
-                    format!("lower bound {l} of input {i} must be below its upper bound {u}"),
+                    "input.lower",
+                    format!(
+                        "entry {k} (input {k}) is {} but input.upper's is {}: each lower bound must be < its upper bound",
+                        number(*l),
+                        number(*u)
+                    ),
                 ));
             }
         }
@@ -132,7 +147,7 @@ impl SolverSettings {
             if v.is_finite() && v > 0.0 && v < 1.0 {
                 Ok(())
             } else {
-                Err(err(name, format!("must be in (0, 1), got {v}")))
+                Err(err(name, format!("must be in (0, 1), got {}", crate::messages::number(v))))
             }
         };
         tolerance("controller.solver.tolerance", self.tolerance)?;
@@ -251,14 +266,14 @@ impl Settings {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(err(name, format!("must be positive and finite, got {v}")))
+                Err(err(name, format!("must be positive and finite, got {}", crate::messages::number(v))))
             }
         };
         let non_negative = |name: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(err(name, format!("must be ≥ 0 and finite, got {v}")))
+                Err(err(name, format!("must be ≥ 0 and finite, got {}", crate::messages::number(v))))
             }
         };
         positive("controller.dt", self.dt)?;

@@ -189,7 +189,7 @@ pub fn step_count(duration: f64, dt: f64, limit: usize) -> Result<usize, String>
             number(steps),
         ));
     }
-    // Checked above: a finite count in 0..=limit.
+    // Float checked: a finite count in 0..=limit (above).
     Ok(steps as usize)
 }
 

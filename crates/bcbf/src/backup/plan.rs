@@ -85,12 +85,14 @@ impl BackupPlan {
 
     /// The piecewise-constant input at time `τ` after the plan's start (clamped to the plan).
     pub fn input_at(&self, tau: f64) -> &[f64] {
-        let k = if self.stage_dt > 0.0 {
-            (tau / self.stage_dt + 1e-9).floor()
+        let last = self.stages() - 1;
+        let k = (tau / self.stage_dt + 1e-9).floor();
+        // Float checked: a finite stage index clamped into 0..=last before the conversion.
+        let k = if self.stage_dt > 0.0 && k.is_finite() {
+            k.clamp(0.0, last as f64) as usize
         } else {
-            0.0
+            0
         };
-        let k = (k.max(0.0) as usize).min(self.stages() - 1);
         self.input(k)
     }
 

@@ -89,7 +89,7 @@ pub(crate) fn check_positive(field: &'static str, value: f64) -> Result<(), Para
     } else {
         Err(ParamError::new(
             field,
-            format!("must be positive, got {value}"),
+            format!("must be positive, got {}", crate::messages::number(value)),
         ))
     }
 }

@@ -206,6 +206,9 @@ impl LangError {
     }
 }
 
+/// The most characters of the error's line shown on either side of the column.
+const CONTEXT_CHARS: usize = 40;
+
 impl fmt::Display for LangError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
@@ -213,12 +216,23 @@ impl fmt::Display for LangError {
             "line {}, column {}: {}",
             self.line, self.column, self.message
         )?;
-        writeln!(f, "  {}", self.source_line)?;
-        let pad: String = self
-            .source_line
-            .chars()
-            .take(self.column.saturating_sub(1))
-            .map(|c| if c == '\t' { '\t' } else { ' ' })
+        // A long line is shown around the column only, so that a huge input is not repeated.
+        let chars: Vec<char> = self.source_line.chars().collect();
+        let at = self.column.saturating_sub(1).min(chars.len());
+        let start = at.saturating_sub(CONTEXT_CHARS);
+        let end = (at + CONTEXT_CHARS).min(chars.len());
+        let (lead, tail) = (
+            if start > 0 { "…" } else { "" },
+            if end < chars.len() { "…" } else { "" },
+        );
+        let shown: String = chars[start..end].iter().collect();
+        writeln!(f, "  {lead}{shown}{tail}")?;
+        let pad: String = std::iter::repeat_n(' ', lead.chars().count())
+            .chain(
+                chars[start..at]
+                    .iter()
+                    .map(|&c| if c == '\t' { '\t' } else { ' ' }),
+            )
             .collect();
         write!(f, "  {pad}^")
     }

@@ -44,7 +44,7 @@ pub enum SpecError {
     #[error("{0}")]
     Expression(String),
     /// A number is out of its valid range.
-    #[error("{what} must be {must}, got {value}")]
+    #[error("{what} must be {must}, got {}", crate::messages::number(*.value))]
     Range {
         /// Which number.
         what: String,
@@ -54,6 +54,11 @@ pub enum SpecError {
         value: f64,
     },
 }
+
+/// The most parts a task may have: each Eventually part carries its own backup (an MPC of `K`
+/// stages) and each Always part rows in every step's QP, so the step's cost and memory grow with
+/// them.
+pub const MAX_PARTS: usize = 1000;
 
 /// Which side of a shape satisfies the predicate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -885,6 +890,13 @@ impl TaskBuilder {
 
     /// Resolves names and validates windows (`0 ≤ a ≤ b`, finite) and shapes.
     pub fn build(mut self) -> Result<Task, SpecError> {
+        if self.parts.len() > MAX_PARTS {
+            return Err(SpecError::Range {
+                what: "the task's number of parts".into(),
+                must: "at most 1000",
+                value: self.parts.len() as f64,
+            });
+        }
         for (k, part) in self.parts.iter_mut().enumerate() {
             let name = |w: &str| format!("part {} ({}) {w}", k + 1, part.op.name());
             if !(part.a.is_finite() && part.a >= 0.0) {
