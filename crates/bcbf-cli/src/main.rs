@@ -154,6 +154,10 @@ fn main() -> ExitCode {
     }
 }
 
+/// The largest scenario file read (64 MiB): far beyond any real scenario, small enough that a
+/// stray multi-gigabyte file is refused before it is read into memory.
+const MAX_SCENARIO_BYTES: u64 = 64 << 20;
+
 /// How messages name the scenario: its file, or the built-in default.
 fn source_name(path: &Option<PathBuf>) -> String {
     path.as_ref().map_or_else(
@@ -166,6 +170,14 @@ fn source_name(path: &Option<PathBuf>) -> String {
 fn load_scenario(path: &Option<PathBuf>, set: &[String]) -> Result<Scenario> {
     Ok(match path {
         Some(p) => {
+            let size = std::fs::metadata(p)
+                .with_context(|| format!("cannot read scenario {}", p.display()))?
+                .len();
+            anyhow::ensure!(
+                size <= MAX_SCENARIO_BYTES,
+                "{}: the file has {size} bytes; a scenario file must be ≤ {MAX_SCENARIO_BYTES} bytes",
+                p.display()
+            );
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("cannot read scenario {}", p.display()))?;
             Scenario::from_toml(&text, &p.display().to_string(), set)?

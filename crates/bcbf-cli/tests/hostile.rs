@@ -208,3 +208,20 @@ fn a_closed_stdout_is_not_a_panic() {
     assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
     assert_eq!(o.status.code(), Some(0));
 }
+
+/// A scenario file larger than 64 MiB is refused before it is read.
+#[test]
+fn a_huge_scenario_file_is_refused_unread() {
+    let dir = temp_dir("huge");
+    let path = dir.join("huge.toml");
+    let file = std::fs::File::create(&path).unwrap();
+    file.set_len((64 << 20) + 1).unwrap();
+    let o = bcbf(&["check", path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o)
+            .contains("the file has 67108865 bytes; a scenario file must be ≤ 67108864 bytes"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -12,7 +12,6 @@
 //! by the solver [`SolverSettings::qp`] chooses (the dense active-set solver by default); its
 //! fallback on infeasibility is in [`crate::fallback`].
 
-use crate::messages::number;
 use crate::backup::{
     target_centre, validate_feedback_parts, BackupPlan, BackupStatus, BrakeBackup,
     EventuallyBackup, FeedbackBackup, MpcBackup, Schedule,
@@ -20,6 +19,7 @@ use crate::backup::{
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::fallback::FallbackCounts;
+use crate::messages::number;
 use crate::settings::{AlwaysRows, InputBounds, Settings, SettingsError, SolverSettings};
 use crate::solver::{ActiveSetQp, DenseQpStatus, QpSolver, SolveObserver};
 use crate::spec::{Task, Temporal};

@@ -147,7 +147,10 @@ impl SolverSettings {
             if v.is_finite() && v > 0.0 && v < 1.0 {
                 Ok(())
             } else {
-                Err(err(name, format!("must be in (0, 1), got {}", crate::messages::number(v))))
+                Err(err(
+                    name,
+                    format!("must be in (0, 1), got {}", crate::messages::number(v)),
+                ))
             }
         };
         tolerance("controller.solver.tolerance", self.tolerance)?;
@@ -266,14 +269,23 @@ impl Settings {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(err(name, format!("must be positive and finite, got {}", crate::messages::number(v))))
+                Err(err(
+                    name,
+                    format!(
+                        "must be positive and finite, got {}",
+                        crate::messages::number(v)
+                    ),
+                ))
             }
         };
         let non_negative = |name: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(err(name, format!("must be ≥ 0 and finite, got {}", crate::messages::number(v))))
+                Err(err(
+                    name,
+                    format!("must be ≥ 0 and finite, got {}", crate::messages::number(v)),
+                ))
             }
         };
         positive("controller.dt", self.dt)?;

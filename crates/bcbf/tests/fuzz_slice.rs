@@ -144,7 +144,7 @@ fn task_parser_slice() {
     let ran = slice(
         "task_parser",
         checks::task_parser,
-        300_000,
+        3_000_000,
         Duration::from_secs(15),
     );
     assert!(ran > 1000, "{ran} inputs");
@@ -155,7 +155,7 @@ fn scenario_loader_slice() {
     let ran = slice(
         "scenario_loader",
         checks::scenario_loader,
-        100_000,
+        1_000_000,
         Duration::from_secs(15),
     );
     assert!(ran > 200, "{ran} inputs");
@@ -166,7 +166,7 @@ fn run_path_slice() {
     let ran = slice(
         "run_path",
         checks::run_path,
-        20_000,
+        200_000,
         Duration::from_secs(20),
     );
     assert!(ran > 20, "{ran} inputs");
