@@ -63,7 +63,8 @@ fn expression_equals_the_ball_it_writes() {
         }
         assert_eq!(expr.negated().value(&x), -expr.value(&x));
     }
-    assert_eq!(expr.to_string(), "norm([px, py] - [5, 2]) ^ 2 >= 1.5 ^ 2");
+    // Shown in the task language's form, the one `bcbf::lang` parses back.
+    assert_eq!(expr.to_string(), "norm([px, py] - [5, 2])^2 >= 1.5^2");
 }
 
 /// Random smooth expressions of two components: the exact gradient equals central finite

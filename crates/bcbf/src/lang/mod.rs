@@ -88,7 +88,7 @@ use std::fmt;
 use crate::spec::expr::Expr;
 use crate::spec::{Predicate, StateFormula, Task};
 
-pub use print::{print_predicate, print_state_formula, print_task};
+pub use print::{print_part, print_predicate, print_state_formula, print_task};
 
 /// The names a task may use: the model's state components and its named vectors.
 #[derive(Debug, Clone, PartialEq, Default)]

@@ -11,7 +11,8 @@ pub fn print_task(task: &Task) -> String {
     parts.join(" & ")
 }
 
-fn print_part(part: &Part) -> String {
+/// Prints one part: `G[a, b] (ψ)` or `F[a, b; lead = L] (ψ)`, `true` for an empty formula.
+pub fn print_part(part: &Part) -> String {
     let op = match part.op {
         Temporal::Always => "G",
         Temporal::Eventually => "F",

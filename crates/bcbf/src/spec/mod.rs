@@ -529,50 +529,11 @@ impl Predicate {
     }
 }
 
+/// The task language's form ([`crate::lang::print_predicate`]), which parses back to the same
+/// predicate, e.g. `norm([px, py] - [5, 2])^2 >= 1.5^2` or `px <= 100`.
 impl fmt::Display for Predicate {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let q = self.components.join(",");
-        let vec = |v: &[f64]| {
-            v.iter()
-                .map(|c| format!("{c}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        match (&self.shape, self.side) {
-            (Shape::Ball { center, radius }, Side::Inside) => {
-                write!(f, "‖({q}) − [{}]‖² ≤ {radius}²", vec(center))
-            }
-            (Shape::Ball { center, radius }, Side::Outside) => {
-                write!(f, "‖({q}) − [{}]‖² ≥ {radius}²", vec(center))
-            }
-            (Shape::Box { lower, upper }, side) => {
-                let word = if side == Side::Inside {
-                    "in"
-                } else {
-                    "outside"
-                };
-                write!(f, "({q}) {word} box [{}]..[{}]", vec(lower), vec(upper))
-            }
-            (Shape::Expression { lhs, op, rhs }, side) => {
-                let names = &self.components;
-                let text = format!(
-                    "{} {} {}",
-                    lhs.display(names),
-                    op.symbol(),
-                    rhs.display(names)
-                );
-                match side {
-                    Side::Inside => write!(f, "{text}"),
-                    Side::Outside => write!(f, "!({text})"),
-                }
-            }
-            (Shape::HalfPlane { normal, offset }, Side::Inside) => {
-                write!(f, "[{}]·({q}) ≤ {offset}", vec(normal))
-            }
-            (Shape::HalfPlane { normal, offset }, Side::Outside) => {
-                write!(f, "[{}]·({q}) ≥ {offset}", vec(normal))
-            }
-        }
+        f.write_str(&crate::lang::print_predicate(self))
     }
 }
 
@@ -712,13 +673,11 @@ impl SmoothMin {
     }
 }
 
+/// The task language's form ([`crate::lang::print_state_formula`]): `true`, or the predicates
+/// joined by ` & `.
 impl fmt::Display for StateFormula {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if self.literals.is_empty() {
-            return write!(f, "true");
-        }
-        let parts: Vec<String> = self.literals.iter().map(|p| format!("({p})")).collect();
-        write!(f, "{}", parts.join(" ∧ "))
+        f.write_str(&crate::lang::print_state_formula(self))
     }
 }
 
@@ -764,13 +723,10 @@ impl Part {
     }
 }
 
+/// The task language's form ([`crate::lang::print_part`]), e.g. `G[0, 6] (px >= 0 & py >= 0)`.
 impl fmt::Display for Part {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let op = match self.op {
-            Temporal::Always => "G",
-            Temporal::Eventually => "F",
-        };
-        write!(f, "{op}[{}, {}] {}", self.a, self.b, self.formula)
+        f.write_str(&crate::lang::print_part(self))
     }
 }
 
@@ -824,10 +780,10 @@ impl Task {
     }
 }
 
+/// The task language's form ([`crate::lang::print_task`]), which parses back to the same task.
 impl fmt::Display for Task {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let parts: Vec<String> = self.parts.iter().map(|p| p.to_string()).collect();
-        write!(f, "{}", parts.join(" ∧ "))
+        f.write_str(&crate::lang::print_task(self))
     }
 }
 
