@@ -71,11 +71,7 @@ enum Command {
         trace: PathBuf,
         /// The task in the task language, e.g. `G[0,6] (norm(p - [5,2])^2 >= 1.5^2)`; its variables
         /// are the trace's columns, and `p`/`v` stack `px, py[, pz]`/`vx, vy[, vz]` where present.
-        #[arg(
-            long,
-            conflicts_with = "scenario",
-            required_unless_present = "scenario"
-        )]
+        #[arg(long, conflicts_with = "scenario")]
         task: Option<String>,
         /// Take the task (and its variables) from a scenario file instead.
         #[arg(long)]
@@ -174,7 +170,7 @@ fn monitor_trace(
     let task = match (task, scenario) {
         (Some(text), _) => {
             let columns = trace.columns();
-            let mut vars = bcbf::lang::Variables::states(&columns);
+            let mut vars = bcbf::lang::Variables::states(&columns).of_trace();
             for (name, axes) in [("p", ["px", "py", "pz"]), ("v", ["vx", "vy", "vz"])] {
                 let present: Vec<&str> = axes
                     .iter()
@@ -192,7 +188,7 @@ fn monitor_trace(
                 .with_context(|| format!("cannot read scenario {}", file.display()))?;
             Scenario::from_toml::<&str>(&text, &file.display().to_string(), &[])?.task
         }
-        (None, None) => anyhow::bail!("give the task with --task TEXT or --scenario FILE"),
+        (None, None) => anyhow::bail!("{}", monitor_needs_a_task(path)),
     };
     let names = task.state_names().to_vec();
     let used: Vec<bool> = names
@@ -221,6 +217,16 @@ fn monitor_trace(
         print!("{}", summary::verdict_human(&task, &verdict));
     }
     Ok(verdict.satisfied)
+}
+
+/// `bcbf monitor TRACE` without a task: what to give, with an example of each way.
+fn monitor_needs_a_task(trace: &std::path::Path) -> String {
+    let trace = trace.display();
+    format!(
+        "monitor needs a task: give it as text with --task or take a scenario's with --scenario, e.g.\n  \
+         bcbf monitor {trace} --task 'G[0,6] (norm(p - [5,2])^2 >= 1.5^2)'\n  \
+         bcbf monitor {trace} --scenario scenarios/paper.toml"
+    )
 }
 
 /// What to draw after the data files are written.

@@ -155,8 +155,9 @@ impl<'a> Compiler<'a> {
                 return Err(self.err(
                     at,
                     format!(
-                        "`{}` is a state variable of the model; give the `let` another name",
-                        l.name
+                        "`{}` is {}; give the `let` another name",
+                        l.name,
+                        self.vars.one_name()
                     ),
                 ));
             }
@@ -164,8 +165,9 @@ impl<'a> Compiler<'a> {
                 return Err(self.err(
                     at,
                     format!(
-                        "`{}` is a named vector of the model; give the `let` another name",
-                        l.name
+                        "`{}` is {}; give the `let` another name",
+                        l.name,
+                        self.vars.one_vector()
                     ),
                 ));
             }

@@ -95,6 +95,17 @@ pub use print::{print_part, print_predicate, print_state_formula, print_task};
 pub struct Variables {
     states: Vec<String>,
     vectors: Vec<(String, Vec<String>)>,
+    source: NameSource,
+}
+
+/// What a task's names stand for, so that messages speak of the right thing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NameSource {
+    /// A model's state components (the default): "the model's variables are …".
+    #[default]
+    Model,
+    /// A recorded trace's columns (`bcbf monitor --task`): "the trace's columns are …".
+    Trace,
 }
 
 impl Variables {
@@ -109,6 +120,7 @@ impl Variables {
                 .iter()
                 .map(|(n, c)| (n.to_string(), c.iter().map(|s| s.to_string()).collect()))
                 .collect(),
+            source: NameSource::Model,
         }
     }
 
@@ -125,6 +137,34 @@ impl Variables {
             components.iter().map(|s| s.as_ref().to_string()).collect(),
         ));
         self
+    }
+
+    /// The names are a trace's columns, not a model's variables: messages say so.
+    #[must_use]
+    pub fn of_trace(mut self) -> Self {
+        self.source = NameSource::Trace;
+        self
+    }
+
+    /// What the names stand for.
+    pub fn source(&self) -> NameSource {
+        self.source
+    }
+
+    /// `a state variable of the model` or `a column of the trace`, for messages about one name.
+    fn one_name(&self) -> &'static str {
+        match self.source {
+            NameSource::Model => "a state variable of the model",
+            NameSource::Trace => "a column of the trace",
+        }
+    }
+
+    /// `a named vector of the model` or `a named vector of the trace's columns`.
+    fn one_vector(&self) -> &'static str {
+        match self.source {
+            NameSource::Model => "a named vector of the model",
+            NameSource::Trace => "a named vector of the trace's columns",
+        }
     }
 
     /// The state component names.
@@ -144,12 +184,23 @@ impl Variables {
             .map(|(_, c)| c.as_slice())
     }
 
-    /// `px, py, vx, vy and its named vectors are p = [px, py]`, for error messages.
+    /// `the model's variables are px, py, vx, vy and its named vectors are p = [px, py]` (or `the
+    /// trace's columns are …`), for error messages.
     fn listing(&self) -> String {
+        let (none, some) = match self.source {
+            NameSource::Model => (
+                "the model has no state variables",
+                "the model's variables are",
+            ),
+            NameSource::Trace => (
+                "the trace has no columns but `t`",
+                "the trace's columns are",
+            ),
+        };
         let states = if self.states.is_empty() {
-            "the model has no state variables".to_string()
+            none.to_string()
         } else {
-            format!("the model's variables are {}", self.states.join(", "))
+            format!("{some} {}", self.states.join(", "))
         };
         if self.vectors.is_empty() {
             return states;
