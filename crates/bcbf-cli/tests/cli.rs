@@ -301,7 +301,7 @@ fn bad_inputs_exit_2_with_a_message_naming_the_field() {
         (
             "dt = 0.01",
             "dtt = 0.01",
-            &["unknown field `dtt`", "horizon"],
+            &["unknown key `controller.dtt`", "horizon"],
         ),
         (
             "lower = [-5.0, -5.0]",
@@ -819,7 +819,10 @@ fn bad_feedback_parts_are_rejected() {
             "controller.feedback_parts: part 4 does not exist: the task has parts 1 to 3 (as `bcbf check` numbers them)",
         ),
         ("[2,2]", "controller.feedback_parts: part 2 is listed twice"),
-        ("2", "invalid type: integer `2`, expected a sequence"),
+        (
+            "2",
+            "`controller.feedback_parts` must be a list of part numbers, e.g. `[2, 3]`, got `2`",
+        ),
     ];
     for (value, message) in cases {
         let assignment = format!("controller.feedback_parts={value}");

@@ -85,3 +85,146 @@ fn monitor_task_messages_speak_of_the_traces_columns() {
         assert!(!err.contains("model"), "{task}: {err}");
     }
 }
+
+/// The paper scenario with `from` replaced by `to`, in a file of its own.
+fn edited_paper(name: &str, from: &str, to: &str) -> PathBuf {
+    let source =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/paper.toml");
+    let text = std::fs::read_to_string(source).unwrap();
+    assert!(
+        text.contains(from),
+        "`{from}` is not in scenarios/paper.toml"
+    );
+    let dir = std::env::temp_dir().join(format!("bcbf-messages-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("edited.toml");
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    path
+}
+
+/// A wrong value given with `--set` is one line in the user's terms: what the key must be and
+/// the value as typed, never serde's Rust types (`expected usize`) nor a blank line.
+#[test]
+fn set_values_of_the_wrong_kind_say_what_the_key_must_be() {
+    let cases = [
+        (
+            "controller.stages=abc",
+            "`controller.stages` must be a whole number ≥ 1, got `abc`",
+        ),
+        (
+            "controller.stages=-3",
+            "`controller.stages` must be a whole number ≥ 1, got `-3`",
+        ),
+        ("controller.dt=fast", "`controller.dt` must be a number, got `fast`"),
+        (
+            "controller.brake_always=3",
+            "`controller.brake_always` must be `true` or `false`, got `3`",
+        ),
+        ("name=3", "`name` must be text in quotes, got `3`"),
+        (
+            "input.upper=5",
+            "`input.upper` must be a list of numbers, one per input, e.g. `[5, 5]`, got `5`",
+        ),
+        (
+            "input.upper=[1,\"a\"]",
+            "`input.upper` must be a list of numbers, one per input, e.g. `[5, 5]`, got `[1,\"a\"]`",
+        ),
+        (
+            "controller.q=[1]",
+            "`controller.q` must be a list of rows of numbers, one per input, e.g. `[[1, 0], [0, 1]]`, got `[1]`",
+        ),
+        (
+            "reference.u=[1]",
+            "`reference.u` must be a list of expressions in quotes, one per input, e.g. `[\"-px\", \"-py\"]`, got `[1]`",
+        ),
+        ("sim.substeps=x", "`sim.substeps` must be a whole number ≥ 1, got `x`"),
+    ];
+    for (assignment, message) in cases {
+        let o = bcbf(&["check", "--set", assignment]);
+        assert_eq!(o.status.code(), Some(2), "{assignment}");
+        assert_eq!(
+            stderr(&o),
+            format!("bcbf: error: --set {assignment}: {message}\n"),
+            "{assignment}"
+        );
+    }
+    // With several overrides, the message names the one that set the key.
+    let o = bcbf(&[
+        "check",
+        "--set",
+        "controller.dt=0.02",
+        "--set",
+        "controller.stages=abc",
+    ]);
+    assert_eq!(
+        stderr(&o),
+        "bcbf: error: --set controller.stages=abc: `controller.stages` must be a whole number ≥ 1, got `abc`\n"
+    );
+}
+
+/// The same in a scenario file: the line and column, what the key must be and the value as
+/// written, then the line with a caret; unknown and missing keys are named in full.
+#[test]
+fn file_values_of_the_wrong_kind_say_what_the_key_must_be() {
+    let file = edited_paper("stages", "stages = 20", "stages = \"abc\"");
+    let o = bcbf(&["check", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    let first = err.lines().next().unwrap();
+    assert!(
+        first.ends_with("column 10: `controller.stages` must be a whole number ≥ 1, got `\"abc\"`"),
+        "{err}"
+    );
+    let rest: Vec<&str> = err.lines().skip(1).collect();
+    assert!(rest[0].starts_with("  stages = \"abc\""), "{err}");
+    assert_eq!(rest[1], "           ^", "{err}");
+    assert_eq!(rest.len(), 2, "{err}");
+
+    let file = edited_paper("unknown", "stages = 20", "stage = 20");
+    let err = stderr(&bcbf(&["check", file.to_str().unwrap()]));
+    assert!(
+        err.contains(": unknown key `controller.stage`; valid keys here: dt, horizon, stages,"),
+        "{err}"
+    );
+
+    let dir = std::env::temp_dir().join(format!("bcbf-messages-{}-missing", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("no-task.toml");
+    std::fs::write(&file, "name = \"no task\"\n").unwrap();
+    let err = stderr(&bcbf(&["check", file.to_str().unwrap()]));
+    assert_eq!(
+        err,
+        format!(
+            "bcbf: error: {}: `task` is missing: give the task as text (task = \"G[0,6] ...\") or as [[task]] tables\n",
+            file.display()
+        )
+    );
+}
+
+/// Errors inside `[[task]]` tables name the table and predicate by number, as `--set` does.
+#[test]
+fn task_table_errors_name_the_part_and_predicate() {
+    let tables =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/paper_tables.toml");
+    let tables = tables.to_str().unwrap();
+    let cases = [
+        ("task.0.op=3", "`task.0.op` must be text in quotes, got `3`"),
+        (
+            "task.1.interval=x",
+            "`task.1.interval` must be a list of two numbers, e.g. `[0, 6]`, got `x`",
+        ),
+        (
+            "task.2.predicates.0.radius=r",
+            "`task.2.predicates.0.radius` must be a number, got `r`",
+        ),
+    ];
+    for (assignment, message) in cases {
+        let o = bcbf(&["check", tables, "--set", assignment]);
+        assert_eq!(o.status.code(), Some(2), "{assignment}");
+        assert_eq!(
+            stderr(&o),
+            format!("bcbf: error: --set {assignment}: {message}\n"),
+            "{assignment}"
+        );
+    }
+}

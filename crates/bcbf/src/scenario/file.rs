@@ -153,7 +153,7 @@ impl<'de> Deserialize<'de> for TaskFile {
         // Decide by the value's type, then deserialize the tables with their own (precise) errors.
         match toml::Value::deserialize(deserializer)? {
             toml::Value::String(text) => Ok(TaskFile::Text(text)),
-            value @ toml::Value::Array(_) => value.try_into().map(TaskFile::Parts).map_err(|e| D::Error::custom(format!("in `task`: {}", e.message()))),
+            value @ toml::Value::Array(_) => value.clone().try_into().map(TaskFile::Parts).map_err(|_| D::Error::custom(super::messages::task_tables_error(&value))),
             other => Err(D::Error::custom(format!(
                 "`task` must be the task as text (task = \"G[0,6] ...\") or [[task]] tables, got `{other}`"
             ))),

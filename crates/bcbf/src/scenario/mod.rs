@@ -12,6 +12,7 @@
 //! [`reference`](mod@reference) (reference inputs) and `task` (the task, from text or tables).
 
 pub mod file;
+mod messages;
 pub mod models;
 mod overrides;
 pub mod reference;
@@ -112,7 +113,8 @@ impl Scenario {
             source_name: source_name.to_string(),
             message,
         };
-        let file: ScenarioFile = toml::from_str(text).map_err(|e| parse_err(e.to_string()))?;
+        let file: ScenarioFile =
+            toml::from_str(text).map_err(|e| parse_err(messages::file_error(text, &e)))?;
         let file = if overrides.is_empty() {
             file
         } else {
@@ -120,16 +122,13 @@ impl Scenario {
             for assignment in overrides {
                 apply_override(&mut table, assignment.as_ref())?;
             }
-            table
-                .try_into()
-                .map_err(|e: toml::de::Error| ScenarioError::Override {
-                    assignment: overrides
-                        .iter()
-                        .map(|s| s.as_ref())
-                        .collect::<Vec<_>>()
-                        .join(" "),
-                    message: e.to_string(),
-                })?
+            table.try_into().map_err(|e: toml::de::Error| {
+                let (assignment, message) = messages::override_error(overrides, &e);
+                ScenarioError::Override {
+                    assignment,
+                    message,
+                }
+            })?
         };
         build(file, source_name)
     }
