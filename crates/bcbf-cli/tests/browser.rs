@@ -5,7 +5,10 @@
 //! the page is not blank.
 //!
 //! When chromium or chromedriver is not installed the test fails if the environment variable `CI`
-//! is set (CI installs both, see `.ci/run`) and otherwise prints `skipped: chromium not installed`.
+//! is set (CI installs both, see `.ci/run`); otherwise it is skipped, visibly: it writes
+//! `skipped: the browser test (...)` to the test run's stderr, which `cargo test` shows even for a
+//! passing test, and appends the line to `skipped-tests.txt` in Cargo's temporary directory for
+//! integration tests (`target/tmp/`), from which `.ci/run` prints a summary.
 //! All traffic is to chromedriver on a free localhost port; chromedriver is killed at the end.
 
 use fantoccini::wd::WebDriverCompatibleCommand;
@@ -26,6 +29,28 @@ fn find(names: &[&str]) -> Option<PathBuf> {
         ])
         .flat_map(|dir| names.iter().map(move |n| dir.join(n)))
         .find(|p| p.is_file())
+}
+
+/// Reports a skipped test where a person and `.ci/run` see it. `println!` and `eprintln!` are
+/// captured by the test harness and shown only for a failing test, so the line goes to the
+/// process's stderr directly, and to `skipped-tests.txt` for the summary of `.ci/run`.
+fn skip(why: &str) {
+    use std::io::Write;
+    let line = format!("skipped: the browser test ({why})");
+    let _ = writeln!(std::io::stderr(), "{line}");
+    let record = Path::new(env!("CARGO_TARGET_TMPDIR")).join("skipped-tests.txt");
+    let appended = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&record)
+        .and_then(|mut f| writeln!(f, "{line}"));
+    if let Err(e) = appended {
+        let _ = writeln!(
+            std::io::stderr(),
+            "cannot record the skip in {}: {e}",
+            record.display()
+        );
+    }
 }
 
 /// Kills chromedriver when the test ends, however it ends.
@@ -113,7 +138,7 @@ fn report_loads_animates_and_renders_in_chromium() {
                  run in CI (.ci/run installs the Debian packages chromium and chromium-driver)"
             );
         }
-        println!("skipped: chromium not installed (install Debian's chromium and chromium-driver to run the browser test)");
+        skip("chromium or chromedriver is not installed; install Debian's chromium and chromium-driver to run it");
         return;
     };
     let report = paper_report();
