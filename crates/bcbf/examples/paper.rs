@@ -28,23 +28,37 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let run = simulate(&plant, &mut filter, &Sinusoid::paper(), &[0.0; 4], 6.0)?;
     let verdict = monitor::evaluate(&task, &run.sample_times, &run.samples)?;
     println!("task: {task}");
-    println!(
-        "satisfied: {}  robustness: {:.4}",
-        verdict.satisfied, verdict.robustness
-    );
+    let outcome = if verdict.satisfied {
+        "satisfied"
+    } else {
+        "VIOLATED"
+    };
+    println!("{outcome} (robustness {:.4})", verdict.robustness);
     for part in &verdict.parts {
+        let detail = match (part.reach_time, part.min_h) {
+            (Some(t), _) => format!("target reached at t = {t:.3} s"),
+            (None, Some(h)) => format!("obstacle kept out, min h = {h:.4}"),
+            (None, None) => "target not reached".to_string(),
+        };
         println!(
-            "  part {}: robustness {:.4} reach {:?} min_h {:?}",
+            "  part {}: {detail} (robustness {:.4})",
             part.part + 1,
-            part.robustness,
-            part.reach_time,
-            part.min_h
+            part.robustness
         );
     }
-    println!("fallbacks: {:?}", run.fallbacks);
+    let events: Vec<String> = (run.fallbacks.entries().iter())
+        .filter(|(_, count)| *count > 0)
+        .map(|(name, count)| format!("{name} {count}"))
+        .collect();
+    if events.is_empty() {
+        println!("fallbacks: none");
+    } else {
+        println!("fallbacks: {}", events.join(", "));
+    }
+    println!("every 0.5 s: position, filtered input and reference input, filter QP status");
     for s in run.steps.iter().step_by(50) {
         println!(
-            "t = {:.2}  p = ({:.2}, {:.2})  u = ({:.2}, {:.2})  u_ref = ({:.2}, {:.2})  qp {}",
+            "  t = {:.2} s  p = ({:5.2}, {:5.2})  u = ({:5.2}, {:5.2})  u_ref = ({:5.2}, {:5.2})  QP {}",
             s.t,
             s.x[0],
             s.x[1],
