@@ -1,5 +1,7 @@
 //! The run's summary: `summary.json` and the printed human summary.
 
+use bcbf::backup::BackupStatus;
+use bcbf::fallback::FallbackCounts;
 use bcbf::filter::SafetyFilter;
 use bcbf::monitor::Verdict;
 use bcbf::scenario::Scenario;
@@ -226,22 +228,7 @@ pub fn human(scenario: &Scenario, run: &Run, verdict: &Verdict, out: &Path) -> S
     let _ = writeln!(s, "task: {}", scenario.task);
     let _ = writeln!(s, "{}", verdict_line(verdict));
     s.push_str(&part_lines(&scenario.task, verdict));
-    let events: Vec<String> = run
-        .fallbacks
-        .entries()
-        .iter()
-        .filter(|e| e.1 > 0)
-        .map(|(k, v)| format!("{k} {v}"))
-        .collect();
-    let _ = writeln!(
-        s,
-        "fallbacks: {}",
-        if events.is_empty() {
-            "none".to_string()
-        } else {
-            events.join(", ")
-        }
-    );
+    s.push_str(&fallback_lines(run));
     let t = |v: &Value, k: &str| v[k]["median"].as_f64().unwrap_or(f64::NAN);
     let timing = json(scenario, run, verdict)["timing_us"].clone();
     let _ = writeln!(
@@ -258,6 +245,79 @@ pub fn human(scenario: &Scenario, run: &Run, verdict: &Verdict, out: &Path) -> S
         "wrote {}/{{trajectory.csv, backups.csv, steps.csv, samples.csv, summary.json}}",
         out.display()
     );
+    s
+}
+
+/// `name count` of the events that happened, joined by `, `.
+fn event_list(counts: &FallbackCounts) -> String {
+    let events: Vec<String> = (counts.entries().iter())
+        .filter(|e| e.1 > 0)
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    events.join(", ")
+}
+
+/// The fallback events of each Eventually backup before its first solved plan: a backup that
+/// starts far from its target (or, for a nonlinear model, without a plan to start its SCP from)
+/// needs a few steps before a plan reaches the target, and the braking backup keeps the Always
+/// set meanwhile (docs/method.md, "Fallbacks").
+fn start_up_events(run: &Run) -> FallbackCounts {
+    let mut counts = FallbackCounts::default();
+    let mut planned: Vec<usize> = Vec::new();
+    for (part, status) in run.steps.iter().flat_map(|s| &s.backups) {
+        if planned.contains(part) {
+            continue;
+        }
+        match status {
+            BackupStatus::Solved { .. } => planned.push(*part),
+            BackupStatus::ShiftedPrevious => counts.backup_infeasible += 1,
+            BackupStatus::Recovery { .. } => counts.backup_recovery += 1,
+            BackupStatus::Infeasible => counts.backup_start_infeasible += 1,
+            BackupStatus::NotConverged { .. } => counts.scp_not_converged += 1,
+            BackupStatus::Expired => {}
+        }
+    }
+    counts
+}
+
+/// What a fallback event does, in a few words (docs/method.md, "Fallbacks", has the whole story).
+fn what_it_does(event: &str) -> &'static str {
+    match event {
+        "qp_infeasible" => "filter QP infeasible: the backup's first input applied",
+        "backup_infeasible" => "no new plan: the previous one kept, shifted",
+        "backup_recovery" => "no plan reaches the target: a recovery plan steers back",
+        "backup_start_infeasible" => "no plan keeps the Always set: the braking backup guards it",
+        "scp_not_converged" => "SCP at its iteration limit: its feasible last iterate used",
+        "uncontrollable_row" => "a violated row that no input acts on, dropped",
+        _ => "docs/method.md",
+    }
+}
+
+/// `fallbacks: …` and, when there were any, which of them are start-up behaviour (a backup's
+/// steps before its first solved plan, expected) and which are not, with what those do.
+fn fallback_lines(run: &Run) -> String {
+    let all = event_list(&run.fallbacks);
+    if all.is_empty() {
+        return "fallbacks: none\n".into();
+    }
+    let mut s = format!("fallbacks: {all}\n");
+    let start_up = start_up_events(run);
+    if start_up.total() > 0 {
+        let _ = writeln!(
+            s,
+            "  start-up, expected (a backup's steps before its first solved plan): {}",
+            event_list(&start_up)
+        );
+    }
+    let rest: Vec<String> = (run.fallbacks.entries().iter())
+        .zip(start_up.entries())
+        .map(|(&(name, count), (_, early))| (name, count - early))
+        .filter(|&(_, count)| count > 0)
+        .map(|(name, count)| format!("{name} {count} ({})", what_it_does(name)))
+        .collect();
+    if !rest.is_empty() {
+        let _ = writeln!(s, "  not start-up: {}", rest.join(", "));
+    }
     s
 }
 
