@@ -3,7 +3,7 @@
 //! samples on the fly, so that a run's memory does not grow with its length. What the figures
 //! need of the whole run is kept decimated (`PlotKeep`).
 
-use crate::summary::{RunStats, RunTimings};
+use crate::summary::{RunStats, RunTimings, StartUp};
 use anyhow::{Context, Result};
 use bcbf::monitor::OnlineMonitor;
 use bcbf::sim::{BackupRecord, Run, RunEnd, RunSink, StepRecord};
@@ -68,6 +68,7 @@ pub struct RunWriter {
     m: usize,
     monitor: OnlineMonitor,
     timings: RunTimings,
+    start_up: StartUp,
     modified: usize,
     plot: Option<PlotKeep>,
     progress: Option<indicatif::ProgressBar>,
@@ -103,6 +104,7 @@ impl RunWriter {
             m: inputs.len(),
             monitor: OnlineMonitor::new(task),
             timings: RunTimings::default(),
+            start_up: StartUp::default(),
             modified: 0,
             plot,
             progress,
@@ -161,6 +163,7 @@ impl RunWriter {
             end,
             timings: self.timings,
             filter_modified_steps: self.modified,
+            start_up: self.start_up,
         };
         Ok((verdict, stats, plot))
     }
@@ -243,6 +246,7 @@ impl RunSink for RunWriter {
 
     fn step(&mut self, index: usize, s: &StepRecord) -> Result<(), String> {
         self.timings.push(s);
+        self.start_up.push(s);
         if s.u.iter().zip(&s.u_ref).any(|(a, b)| (a - b).abs() > 1e-6) {
             self.modified += 1;
         }

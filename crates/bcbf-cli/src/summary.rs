@@ -1,5 +1,7 @@
 //! The run's summary: `summary.json` and the printed human summary.
 
+use bcbf::backup::BackupStatus;
+use bcbf::fallback::FallbackCounts;
 use bcbf::filter::SafetyFilter;
 use bcbf::monitor::Verdict;
 use bcbf::scenario::Scenario;
@@ -230,6 +232,14 @@ pub fn verdict_json(task: &Task, verdict: &Verdict, samples: usize) -> Value {
     })
 }
 
+/// The fallback events of each Eventually backup before its first solved plan: start-up
+/// behaviour, counted as the run goes.
+#[derive(Debug, Clone, Default)]
+pub struct StartUp {
+    planned: Vec<usize>,
+    counts: FallbackCounts,
+}
+
 /// What a streamed run leaves for its summary.
 #[derive(Debug, Clone)]
 pub struct RunStats {
@@ -239,6 +249,8 @@ pub struct RunStats {
     pub timings: RunTimings,
     /// Steps where the filter changed the reference input (by more than 1e-6).
     pub filter_modified_steps: usize,
+    /// The start-up share of the fallback events.
+    pub start_up: StartUp,
 }
 
 /// The content of `summary.json`.
@@ -328,23 +340,7 @@ pub fn human(scenario: &Scenario, run: &RunStats, verdict: &Verdict, out: &Path)
     let _ = writeln!(s, "task: {}", scenario.task);
     let _ = writeln!(s, "{}", verdict_line(verdict));
     s.push_str(&part_lines(&scenario.task, verdict));
-    let events: Vec<String> = run
-        .end
-        .fallbacks
-        .entries()
-        .iter()
-        .filter(|e| e.1 > 0)
-        .map(|(k, v)| format!("{k} {v}"))
-        .collect();
-    let _ = writeln!(
-        s,
-        "fallbacks: {}",
-        if events.is_empty() {
-            "none".to_string()
-        } else {
-            events.join(", ")
-        }
-    );
+    s.push_str(&fallback_lines(run));
     let t = |v: &Value, k: &str| v[k]["median"].as_f64().unwrap_or(f64::NAN);
     let timing = json(scenario, run, verdict)["timing_us"].clone();
     let _ = writeln!(
@@ -361,6 +357,80 @@ pub fn human(scenario: &Scenario, run: &RunStats, verdict: &Verdict, out: &Path)
         "wrote {}/{{trajectory.csv, backups.csv, steps.csv, samples.csv, summary.json}}",
         out.display()
     );
+    s
+}
+
+/// `name count` of the events that happened, joined by `, `.
+fn event_list(counts: &FallbackCounts) -> String {
+    let events: Vec<String> = (counts.entries().iter())
+        .filter(|e| e.1 > 0)
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    events.join(", ")
+}
+
+/// The fallback events of each Eventually backup before its first solved plan: a backup that
+/// starts far from its target (or, for a nonlinear model, without a plan to start its SCP from)
+/// needs a few steps before a plan reaches the target, and the braking backup keeps the Always
+/// set meanwhile (docs/method.md, "Fallbacks").
+impl StartUp {
+    /// Counts the backup statuses of one control step that come before each part's first solved
+    /// plan.
+    pub fn push(&mut self, step: &bcbf::sim::StepRecord) {
+        for (part, status) in &step.backups {
+            if self.planned.contains(part) {
+                continue;
+            }
+            match status {
+                BackupStatus::Solved { .. } => self.planned.push(*part),
+                BackupStatus::ShiftedPrevious => self.counts.backup_infeasible += 1,
+                BackupStatus::Recovery { .. } => self.counts.backup_recovery += 1,
+                BackupStatus::Infeasible => self.counts.backup_start_infeasible += 1,
+                BackupStatus::NotConverged { .. } => self.counts.scp_not_converged += 1,
+                BackupStatus::Expired => {}
+            }
+        }
+    }
+}
+
+/// What a fallback event does, in a few words (docs/method.md, "Fallbacks", has the whole story).
+fn what_it_does(event: &str) -> &'static str {
+    match event {
+        "qp_infeasible" => "filter QP infeasible: the backup's first input applied",
+        "backup_infeasible" => "no new plan: the previous one kept, shifted",
+        "backup_recovery" => "no plan reaches the target: a recovery plan steers back",
+        "backup_start_infeasible" => "no plan keeps the Always set: the braking backup guards it",
+        "scp_not_converged" => "SCP at its iteration limit: its feasible last iterate used",
+        "uncontrollable_row" => "a violated row that no input acts on, dropped",
+        _ => "docs/method.md",
+    }
+}
+
+/// `fallbacks: …` and, when there were any, which of them are start-up behaviour (a backup's
+/// steps before its first solved plan, expected) and which are not, with what those do.
+fn fallback_lines(run: &RunStats) -> String {
+    let all = event_list(&run.end.fallbacks);
+    if all.is_empty() {
+        return "fallbacks: none\n".into();
+    }
+    let mut s = format!("fallbacks: {all}\n");
+    let start_up = run.start_up.counts;
+    if start_up.total() > 0 {
+        let _ = writeln!(
+            s,
+            "  start-up, expected (a backup's steps before its first solved plan): {}",
+            event_list(&start_up)
+        );
+    }
+    let rest: Vec<String> = (run.end.fallbacks.entries().iter())
+        .zip(start_up.entries())
+        .map(|(&(name, count), (_, early))| (name, count - early))
+        .filter(|&(_, count)| count > 0)
+        .map(|(name, count)| format!("{name} {count} ({})", what_it_does(name)))
+        .collect();
+    if !rest.is_empty() {
+        let _ = writeln!(s, "  not start-up: {}", rest.join(", "));
+    }
     s
 }
 
