@@ -24,6 +24,7 @@ macro_rules! println {
 mod figures;
 mod output;
 mod summary;
+mod sweep;
 mod trace;
 
 use anyhow::{Context, Result};
@@ -82,6 +83,38 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+    /// Run a scenario family under uncertainty in parallel (docs/sweep.md): `bcbf sweep FILE`,
+    /// `bcbf sweep merge DIR... --out DIR`, `bcbf sweep replay DIR RUN`.
+    #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+    Sweep {
+        #[command(subcommand)]
+        action: Option<SweepAction>,
+        /// The sweep file (TOML).
+        #[arg(required = true)]
+        file: Option<PathBuf>,
+        /// Random draws, instead of the file's `runs` (each combined with every grid point).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        runs: Option<u64>,
+        /// Seed of the draws, instead of the file's `seed`.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Worker threads; default every core.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1024))]
+        jobs: Option<u64>,
+        /// Run only shard I of N (I counted from 0): the runs r with r mod N = I. Merge the
+        /// shards' directories with `bcbf sweep merge`.
+        #[arg(long, value_name = "I/N", default_value = "0/1")]
+        shard: sweep::Shard,
+        /// Output directory for runs.csv, summary.json, sweep.html and the figures.
+        #[arg(long, default_value = "bcbf-sweep")]
+        out: PathBuf,
+        /// Keep each run's trajectory in trajectories/run-N.csv.
+        #[arg(long)]
+        keep_trajectories: bool,
+        /// No progress and no summary lines.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Evaluate a task on a recorded trace (CSV with a column `t` and one per variable).
     Monitor {
         /// The trace; columns not used by the task are ignored, samples may be uneven.
@@ -96,6 +129,34 @@ enum Command {
         /// Print the verdict as JSON.
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum SweepAction {
+    /// Join the output directories of a sweep's shards: rows in run order, summary and page
+    /// recomputed.
+    Merge {
+        /// The shards' output directories.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory of the merged sweep.
+        #[arg(long)]
+        out: PathBuf,
+        /// No summary lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Write one run's scenario as a TOML file (every drawn value written in) and run it with
+    /// the full outputs and figures, as `bcbf run` does.
+    Replay {
+        /// The sweep's output directory.
+        dir: PathBuf,
+        /// The run number (the `run` column of runs.csv).
+        run: usize,
+        /// Output directory; default DIR/replay-RUN.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -134,6 +195,55 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        Command::Sweep {
+            action,
+            file,
+            runs,
+            seed,
+            jobs,
+            shard,
+            out,
+            keep_trajectories,
+            quiet,
+        } => {
+            let result = match action {
+                Some(SweepAction::Merge { dirs, out, quiet }) => sweep::merge(&dirs, &out, quiet),
+                Some(SweepAction::Replay { dir, run: n, out }) => {
+                    sweep::replay(&dir, n, out).and_then(|(scenario, out)| {
+                        println!("wrote {}", scenario.display());
+                        run(
+                            Some(scenario),
+                            &out,
+                            &[],
+                            false,
+                            1,
+                            Some(Plots { backup_every: 5 }),
+                        )
+                    })
+                }
+                None => match file {
+                    Some(file) => sweep::sweep(&sweep::SweepOptions {
+                        file,
+                        runs: runs.and_then(|r| usize::try_from(r).ok()),
+                        seed,
+                        jobs: jobs.and_then(|j| usize::try_from(j).ok()),
+                        shard,
+                        out,
+                        keep_trajectories,
+                        quiet,
+                    }),
+                    None => Err(anyhow::anyhow!("sweep needs a sweep file: bcbf sweep FILE")),
+                },
+            };
+            match result {
+                Ok(true) => ExitCode::from(0),
+                Ok(false) => ExitCode::from(1),
+                Err(e) => {
+                    eprintln!("bcbf: error: {e:#}");
+                    ExitCode::from(2)
+                }
+            }
+        }
         Command::Monitor {
             trace,
             task,
@@ -162,20 +272,24 @@ fn source_name(path: &Option<PathBuf>) -> String {
     )
 }
 
+/// Reads a scenario or sweep file (`what`), refusing one over [`MAX_SCENARIO_BYTES`].
+fn read_limited(p: &std::path::Path, what: &str) -> Result<String> {
+    let size = std::fs::metadata(p)
+        .with_context(|| format!("cannot read {what} {}", p.display()))?
+        .len();
+    anyhow::ensure!(
+        size <= MAX_SCENARIO_BYTES,
+        "{}: the file has {size} bytes; a {what} file must be ≤ {MAX_SCENARIO_BYTES} bytes",
+        p.display()
+    );
+    std::fs::read_to_string(p).with_context(|| format!("cannot read {what} {}", p.display()))
+}
+
 /// Loads a scenario from a file or the built-in default, with overrides.
 fn load_scenario(path: &Option<PathBuf>, set: &[String]) -> Result<Scenario> {
     Ok(match path {
         Some(p) => {
-            let size = std::fs::metadata(p)
-                .with_context(|| format!("cannot read scenario {}", p.display()))?
-                .len();
-            anyhow::ensure!(
-                size <= MAX_SCENARIO_BYTES,
-                "{}: the file has {size} bytes; a scenario file must be ≤ {MAX_SCENARIO_BYTES} bytes",
-                p.display()
-            );
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read scenario {}", p.display()))?;
+            let text = read_limited(p, "scenario")?;
             Scenario::from_toml(&text, &p.display().to_string(), set)?
         }
         None => Scenario::from_toml(bcbf::scenario::PAPER_TOML, "<built-in paper scenario>", set)?,
@@ -307,15 +421,9 @@ fn run(
         keep,
         progress_bar(steps, quiet),
     )?;
-    let end = bcbf::sim::simulate_with(
-        plant,
-        &mut filter,
-        &scenario.reference,
-        &scenario.initial_state,
-        scenario.duration,
-        &mut writer,
-    )
-    .with_context(|| format!("{}: simulating", source_name(&path)))?;
+    let end = scenario
+        .simulate_with(&mut filter, &mut writer)
+        .with_context(|| format!("{}: simulating", source_name(&path)))?;
     for w in &end.window_start_violations {
         eprintln!("bcbf: warning: {w}");
     }
@@ -325,14 +433,7 @@ fn run(
     timings.add(&stats.timings);
     for _ in 1..repeat {
         let mut sink = output::TimingsOnly::default();
-        let again = bcbf::sim::simulate_with(
-            plant,
-            &mut scenario.filter()?,
-            &scenario.reference,
-            &scenario.initial_state,
-            scenario.duration,
-            &mut sink,
-        )?;
+        let again = scenario.simulate_with(&mut scenario.filter()?, &mut sink)?;
         anyhow::ensure!(
             again.final_state == final_state,
             "a repeated run ended elsewhere ({:?} against {:?}): the closed loop is not deterministic",

@@ -80,6 +80,39 @@ impl Histogram {
         Some(self.max)
     }
 
+    /// The non-empty bins as `[[bin, count], ...]` with the maximum last as `["max", µs]`, for
+    /// files that are merged later ([`Histogram::from_sparse`]).
+    pub fn sparse(&self) -> Value {
+        let mut bins: Vec<Value> = self
+            .counts
+            .iter()
+            .enumerate()
+            .filter(|(_, &c)| c > 0)
+            .map(|(i, &c)| json!([i, c]))
+            .collect();
+        if self.total > 0 {
+            bins.push(json!(["max", self.max]));
+        }
+        Value::Array(bins)
+    }
+
+    /// A histogram from [`Histogram::sparse`]; entries it does not recognise are skipped.
+    pub fn from_sparse(value: &Value) -> Histogram {
+        let mut h = Histogram::default();
+        for entry in value.as_array().into_iter().flatten() {
+            match (entry[0].as_u64(), entry[1].as_u64(), entry[1].as_f64()) {
+                (Some(bin), Some(count), _) if (bin as usize) < BINS => {
+                    let count = u32::try_from(count).unwrap_or(u32::MAX);
+                    h.counts[bin as usize] = h.counts[bin as usize].saturating_add(count);
+                    h.total += u64::from(count);
+                }
+                (None, _, Some(max)) if entry[0] == "max" => h.max = h.max.max(max),
+                _ => {}
+            }
+        }
+        h
+    }
+
     /// `{median, p95, max}` in microseconds (`null` when empty).
     pub fn stats(&self) -> Value {
         if self.total == 0 {

@@ -47,6 +47,7 @@ pub mod png;
 pub mod regions;
 pub mod report;
 pub mod svg;
+pub mod sweep;
 
 use bcbf::monitor::Verdict;
 use bcbf::settings::InputBounds;

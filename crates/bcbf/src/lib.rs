@@ -99,3 +99,4 @@ pub mod settings;
 pub mod sim;
 pub mod solver;
 pub mod spec;
+pub mod sweep;

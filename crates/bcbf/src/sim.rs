@@ -232,6 +232,25 @@ pub fn simulate<P: Plant + ?Sized, R: Reference + ?Sized>(
     x0: &[f64],
     duration: f64,
 ) -> Result<Run, SimError> {
+    simulate_under(
+        plant,
+        filter,
+        reference,
+        x0,
+        duration,
+        &Uncertainty::default(),
+    )
+}
+
+/// [`simulate`] under [`Uncertainty`] ([`simulate_uncertain`], collected).
+pub fn simulate_under<P: Plant + ?Sized, R: Reference + ?Sized>(
+    plant: &P,
+    filter: &mut SafetyFilter,
+    reference: &R,
+    x0: &[f64],
+    duration: f64,
+    uncertainty: &Uncertainty<'_>,
+) -> Result<Run, SimError> {
     let steps = step_count(duration, filter.settings().dt, MAX_COLLECTED_STEPS).map_err(|e| {
         SimError::Setup(format!(
             "{e} in a run kept in memory; stream longer runs (sim::simulate_with)"
@@ -250,7 +269,7 @@ pub fn simulate<P: Plant + ?Sized, R: Reference + ?Sized>(
         fallbacks: FallbackCounts::default(),
         window_start_violations: Vec::new(),
     };
-    let end = simulate_with(plant, filter, reference, x0, duration, &mut run)?;
+    let end = simulate_uncertain(plant, filter, reference, x0, duration, uncertainty, &mut run)?;
     run.final_state = end.final_state;
     run.final_time = end.final_time;
     run.fallbacks = end.fallbacks;
@@ -274,6 +293,78 @@ impl RunSink for Run {
     }
 }
 
+/// A random perturbation of each state component: uniform on `[-bound, bound]` or zero-mean
+/// Gaussian.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Perturbation {
+    /// Uniform on `[-bᵢ, bᵢ]` per component.
+    Uniform(Vec<f64>),
+    /// Zero-mean Gaussian with standard deviation `σᵢ` per component.
+    Gaussian(Vec<f64>),
+}
+
+impl Perturbation {
+    /// The number of components it perturbs.
+    pub fn len(&self) -> usize {
+        match self {
+            Perturbation::Uniform(v) | Perturbation::Gaussian(v) => v.len(),
+        }
+    }
+
+    /// Whether it perturbs no component.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn draw(&self, rng: &mut rand::rngs::ChaCha8Rng, out: &mut [f64]) {
+        use rand::RngExt;
+        match self {
+            Perturbation::Uniform(b) => {
+                for (o, &b) in out.iter_mut().zip(b) {
+                    *o = if b > 0.0 { rng.random_range(-b..=b) } else { 0.0 };
+                }
+            }
+            Perturbation::Gaussian(s) => {
+                for (o, &s) in out.iter_mut().zip(s) {
+                    let z: f64 = rng.sample(rand_distr::StandardNormal);
+                    *o = s * z;
+                }
+            }
+        }
+    }
+}
+
+/// What makes a simulated run differ from the controller's world: a plant other than the
+/// filter's model (mismatch), a disturbance added to `ẋ`, noise on the state the filter sees.
+/// The monitor always judges the true state.
+///
+/// The disturbance `w` is drawn once per control period and held over its integration substeps;
+/// each substep of length `δ` adds `w·δ` to the state after the plant's own step (first order in
+/// `δ`). The noise `v` is drawn once per control step: the filter and the reference see `x + v`.
+/// Both come from one seeded generator (ChaCha8), so a run is reproducible from its seed.
+#[derive(Clone, Copy, Default)]
+pub struct Uncertainty<'a> {
+    /// The simulated plant, where it differs from the filter's model.
+    pub plant: Option<&'a dyn Plant>,
+    /// The disturbance on `ẋ`.
+    pub disturbance: Option<&'a Perturbation>,
+    /// The measurement noise.
+    pub noise: Option<&'a Perturbation>,
+    /// The generator's seed.
+    pub seed: u64,
+}
+
+impl std::fmt::Debug for Uncertainty<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Uncertainty")
+            .field("plant", &self.plant.map(|p| p.name().to_string()))
+            .field("disturbance", &self.disturbance)
+            .field("noise", &self.noise)
+            .field("seed", &self.seed)
+            .finish()
+    }
+}
+
 /// Runs the closed loop from `x0` for `duration` seconds, handing every sample, step and backup
 /// trajectory to `sink` as it goes; nothing of the run is kept here but the current state, so
 /// memory does not grow with the run's length. Assumption 1 is judged on the fly
@@ -286,7 +377,56 @@ pub fn simulate_with<P: Plant + ?Sized, R: Reference + ?Sized>(
     duration: f64,
     sink: &mut dyn RunSink,
 ) -> Result<RunEnd, SimError> {
-    let (n, m) = (plant.state_dim(), plant.input_dim());
+    simulate_uncertain(
+        plant,
+        filter,
+        reference,
+        x0,
+        duration,
+        &Uncertainty::default(),
+        sink,
+    )
+}
+
+/// [`simulate_with`] under [`Uncertainty`]: `model` is the filter's model, the plant integrated
+/// is `uncertainty.plant` (or the model), and the filter sees the state with noise.
+pub fn simulate_uncertain<P: Plant + ?Sized, R: Reference + ?Sized>(
+    model: &P,
+    filter: &mut SafetyFilter,
+    reference: &R,
+    x0: &[f64],
+    duration: f64,
+    uncertainty: &Uncertainty<'_>,
+    sink: &mut dyn RunSink,
+) -> Result<RunEnd, SimError> {
+    use rand::SeedableRng;
+    let (n, m) = (model.state_dim(), model.input_dim());
+    for (what, p) in [
+        ("disturbance", uncertainty.disturbance),
+        ("noise", uncertainty.noise),
+    ] {
+        if let Some(p) = p.filter(|p| p.len() != n) {
+            return Err(SimError::Setup(format!(
+                "the {what} has {} components, the model has {n} states",
+                p.len()
+            )));
+        }
+    }
+    if let Some(p) = uncertainty
+        .plant
+        .filter(|p| p.state_dim() != n || p.input_dim() != m)
+    {
+        return Err(SimError::Setup(format!(
+            "the simulated plant has {} states and {} inputs, the model {n} and {m}",
+            p.state_dim(),
+            p.input_dim()
+        )));
+    }
+    let mut disturbance_rng = rand::rngs::ChaCha8Rng::seed_from_u64(uncertainty.seed);
+    disturbance_rng.set_stream(1);
+    let mut noise_rng = rand::rngs::ChaCha8Rng::seed_from_u64(uncertainty.seed);
+    noise_rng.set_stream(2);
+    let (mut w, mut v, mut seen) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     if x0.len() != n {
         return Err(SimError::Setup(format!(
             "initial state has {} entries, the model has {n} states",
@@ -317,10 +457,20 @@ pub fn simulate_with<P: Plant + ?Sized, R: Reference + ?Sized>(
     for step in 0..steps {
         let t = step as f64 * dt;
         let h = (dt).min(duration - t);
-        reference.eval(t, &x, &mut u_ref);
+        let measured: &[f64] = match uncertainty.noise {
+            Some(noise) => {
+                noise.draw(&mut noise_rng, &mut v);
+                for ((s, &xi), &vi) in seen.iter_mut().zip(&x).zip(&v) {
+                    *s = xi + vi;
+                }
+                &seen
+            }
+            None => &x,
+        };
+        reference.eval(t, measured, &mut u_ref);
         check_finite("reference input", step, t, &u_ref)?;
         let started = Instant::now();
-        let report = filter.step(plant, t, &x, &u_ref, &mut u);
+        let report = filter.step(model, t, measured, &u_ref, &mut u);
         let step_time = started.elapsed();
         check_finite("filtered input", step, t, &u)?;
         fallbacks.add(&report.events);
@@ -348,8 +498,19 @@ pub fn simulate_with<P: Plant + ?Sized, R: Reference + ?Sized>(
         sink.step(step, &record).map_err(sink_err)?;
         send_backups(sink, filter, step, t, report.brake).map_err(sink_err)?;
         let sub = h / substeps as f64;
+        if let Some(d) = uncertainty.disturbance {
+            d.draw(&mut disturbance_rng, &mut w);
+        }
         for s in 0..substeps {
-            plant.step(&x, &u, sub, &mut next);
+            match uncertainty.plant {
+                Some(plant) => plant.step(&x, &u, sub, &mut next),
+                None => model.step(&x, &u, sub, &mut next),
+            }
+            if uncertainty.disturbance.is_some() {
+                for (xi, &wi) in next.iter_mut().zip(&w) {
+                    *xi += wi * sub;
+                }
+            }
             std::mem::swap(&mut x, &mut next);
             check_finite("state", step + 1, t + (s + 1) as f64 * sub, &x)?;
             let ts = if s + 1 == substeps {

@@ -39,8 +39,11 @@ pub struct ExpressionModelSpec {
     pub brake: Option<Vec<String>>,
     /// The go-to-goal law, one expression per input, over the states and the goal `gx, gy(, gz)`.
     pub goal: Option<Vec<String>>,
-    /// Named constants, usable in every expression.
+    /// Named constants, usable in every expression (`[model.constants]`).
     pub constants: Vec<(String, f64)>,
+    /// The scenario's parameters (`[params]`), usable in every expression where no state,
+    /// constant or goal component has the same name.
+    pub params: Vec<(String, crate::lang::Constant)>,
     /// RK4 substeps per control step.
     pub substeps: usize,
 }
@@ -204,6 +207,11 @@ impl ExpressionModelSpec {
         }
         if let (Some(v), true) = (space.velocity(), free("v")) {
             vars = vars.with_vector("v", &pick(v));
+        }
+        for (name, value) in &self.params {
+            if free(name) {
+                vars = vars.with_constant(name, value.clone());
+            }
         }
         vars
     }

@@ -4,7 +4,7 @@
 use std::ops::Range;
 
 use super::syntax::{Bound, CmpOp, Fail, Interval, Kind, Node, Program};
-use super::{LangError, Variables};
+use super::{Constant, LangError, Variables};
 use crate::spec::expr::{BinOp, Expr, Func, Type, Value};
 use crate::spec::{Comparison, Predicate, StateFormula, Task, Temporal};
 
@@ -279,10 +279,12 @@ impl<'a> Compiler<'a> {
         };
         let a = match &interval.lo {
             (Bound::Num(v), _) => *v,
+            (Bound::Name(name), span) => self.bound_constant(name, span)?,
             (_, span) => return Err(unbounded(span)),
         };
         let b = match &interval.hi {
             (Bound::Num(v), _) => *v,
+            (Bound::Name(name), span) => self.bound_constant(name, span)?,
             (_, span) => return Err(unbounded(span)),
         };
         if interval.close.0 != ']' {
@@ -423,7 +425,10 @@ impl<'a> Compiler<'a> {
                 if let Some(def) = self.let_def(name) {
                     return Ok(def.literals.clone());
                 }
-                if self.vars.state_names().contains(name) || self.vars.vector(name).is_some() {
+                if self.vars.state_names().contains(name)
+                    || self.vars.vector(name).is_some()
+                    || self.vars.constant(name).is_some()
+                {
                     return Err(self.not_a_formula(n));
                 }
                 Err(self.unknown_name(n.span.start, name))
@@ -466,6 +471,40 @@ impl<'a> Compiler<'a> {
                     self.src(&not.span)
                 ),
             )),
+        }
+    }
+
+    /// A window bound written as a name: a number parameter.
+    fn bound_constant(&self, name: &str, span: &Range<usize>) -> Res<f64> {
+        match self.vars.constant(name) {
+            Some(Constant::Number(v)) => Ok(*v),
+            Some(Constant::Vector(v)) => Err(self.err(
+                span.start,
+                format!(
+                    "the parameter `{name}` is a vector of {}; a window bound must be a number",
+                    v.len()
+                ),
+            )),
+            None => {
+                let names: Vec<&str> = self
+                    .vars
+                    .constants()
+                    .iter()
+                    .filter(|(_, c)| matches!(c, Constant::Number(_)))
+                    .map(|(n, _)| n.as_str())
+                    .collect();
+                let known = if names.is_empty() {
+                    "there are no number parameters".to_string()
+                } else {
+                    format!("the number parameters are {}", names.join(", "))
+                };
+                Err(self.err(
+                    span.start,
+                    format!(
+                        "a window bound is a number or a number parameter; `{name}` is not a parameter ({known})"
+                    ),
+                ))
+            }
         }
     }
 
@@ -632,6 +671,14 @@ impl<'a> Compiler<'a> {
                              where a formula is expected"
                         ),
                     ));
+                }
+                match self.vars.constant(name) {
+                    Some(Constant::Number(v)) => return Ok(Expr::Num(*v)),
+                    Some(Constant::Vector(v)) => {
+                        let items = v.iter().map(|&x| Expr::Num(x)).collect();
+                        return self.checked(Expr::Vector(items), at);
+                    }
+                    None => {}
                 }
                 if name == "pi" {
                     // The constant π, unless the model names a variable `pi` (handled above).

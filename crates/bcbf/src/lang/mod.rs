@@ -90,12 +90,34 @@ use crate::spec::{Predicate, StateFormula, Task};
 
 pub use print::{print_part, print_predicate, print_state_formula, print_task};
 
+/// Whether `name` can name a variable, a `let` or a parameter: a letter or `_` then letters,
+/// digits or `_`, and not a reserved word.
+pub fn is_name(name: &str) -> bool {
+    let mut chars = name.chars();
+    chars
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+        && !syntax::RESERVED.contains(&name)
+}
+
 /// The names a task may use: the model's state components and its named vectors.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Variables {
     states: Vec<String>,
     vectors: Vec<(String, Vec<String>)>,
+    constants: Vec<(String, Constant)>,
     source: NameSource,
+}
+
+/// A named constant a task may use (a scenario's `[params]`): a number, usable anywhere a number
+/// is (window bounds too), or a vector, usable anywhere a vector is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Constant {
+    /// A number.
+    Number(f64),
+    /// A vector of numbers.
+    Vector(Vec<f64>),
 }
 
 /// What a task's names stand for, so that messages speak of the right thing.
@@ -120,6 +142,7 @@ impl Variables {
                 .iter()
                 .map(|(n, c)| (n.to_string(), c.iter().map(|s| s.to_string()).collect()))
                 .collect(),
+            constants: Vec::new(),
             source: NameSource::Model,
         }
     }
@@ -137,6 +160,26 @@ impl Variables {
             components.iter().map(|s| s.as_ref().to_string()).collect(),
         ));
         self
+    }
+
+    /// Adds a named constant. Variables and named vectors take precedence over a constant of the
+    /// same name; the scenario loader refuses such a clash before it gets here.
+    #[must_use]
+    pub fn with_constant(mut self, name: &str, value: Constant) -> Self {
+        self.constants.push((name.to_string(), value));
+        self
+    }
+
+    /// The named constants.
+    pub fn constants(&self) -> &[(String, Constant)] {
+        &self.constants
+    }
+
+    fn constant(&self, name: &str) -> Option<&Constant> {
+        self.constants
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, c)| c)
     }
 
     /// The names are a trace's columns, not a model's variables: messages say so.
@@ -202,15 +245,24 @@ impl Variables {
         } else {
             format!("{some} {}", self.states.join(", "))
         };
+        let constants = if self.constants.is_empty() {
+            String::new()
+        } else {
+            let names: Vec<&str> = self.constants.iter().map(|(n, _)| n.as_str()).collect();
+            format!("; the parameters are {}", names.join(", "))
+        };
         if self.vectors.is_empty() {
-            return states;
+            return format!("{states}{constants}");
         }
         let vectors: Vec<String> = self
             .vectors
             .iter()
             .map(|(n, c)| format!("{n} = [{}]", c.join(", ")))
             .collect();
-        format!("{states} and its named vectors are {}", vectors.join(", "))
+        format!(
+            "{states} and its named vectors are {}{constants}",
+            vectors.join(", ")
+        )
     }
 }
 

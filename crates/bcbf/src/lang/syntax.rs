@@ -146,6 +146,8 @@ pub(crate) enum CmpOp {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Bound {
     Num(f64),
+    /// A name: a scenario parameter (a number) when the task is compiled.
+    Name(String),
     Inf,
     Missing,
 }
@@ -541,6 +543,7 @@ fn bound(i: &mut In<'_>) -> PResult<(Bound, Range<usize>)> {
             Some(m) => (Bound::Num(-v), m.start..s.end),
             None => (Bound::Num(v), s),
         }),
+        name.map(|(n, s)| (Bound::Name(n.to_string()), s)),
     )))
     .parse_next(i)?;
     Ok(parsed.unwrap_or((Bound::Missing, start..start)))

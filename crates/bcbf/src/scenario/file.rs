@@ -35,6 +35,11 @@ pub struct ScenarioFile {
     /// Simulation settings.
     #[serde(default)]
     pub sim: SimFile,
+    /// Named parameters (`[params]`): numbers or lists of numbers, usable by name in the task
+    /// text, the reference expressions, the initial state and an expression model's expressions;
+    /// `--set params.NAME=VALUE` changes one.
+    #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
+    pub params: toml::Table,
 }
 
 fn default_name() -> String {
@@ -71,9 +76,41 @@ impl Default for ModelFile {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct InitialFile {
-    /// The initial state; default all zeros (at the origin, at rest).
+    /// The initial state; default all zeros (at the origin, at rest). Each entry is a number or
+    /// an expression of the scenario's parameters (`"start_x"`, `"2 * offset"`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub state: Option<Vec<f64>>,
+    pub state: Option<Vec<StateEntry>>,
+}
+
+/// One entry of `initial.state`: a number, or a text expression of the scenario's parameters.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum StateEntry {
+    /// A number.
+    Number(f64),
+    /// An expression of the parameters, evaluated when the scenario is built.
+    Expression(String),
+}
+
+impl From<f64> for StateEntry {
+    fn from(v: f64) -> Self {
+        StateEntry::Number(v)
+    }
+}
+
+impl<'de> Deserialize<'de> for StateEntry {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        match toml::Value::deserialize(deserializer)? {
+            toml::Value::Float(v) => Ok(StateEntry::Number(v)),
+            // Float checked: a TOML integer taken as the number it writes.
+            toml::Value::Integer(v) => Ok(StateEntry::Number(v as f64)),
+            toml::Value::String(text) => Ok(StateEntry::Expression(text)),
+            other => Err(D::Error::custom(format!(
+                "an initial state entry must be a number or a parameter expression in quotes (\"start_x\"), got `{other}`"
+            ))),
+        }
+    }
 }
 
 /// `[input]`.
@@ -324,12 +361,43 @@ impl Default for ControllerFile {
 pub struct SimFile {
     /// Plant integration substeps per control period (also the monitor's sampling).
     pub substeps: usize,
+    /// Seed of the disturbance and the measurement noise.
+    pub seed: u64,
+    /// `[sim.disturbance]`: added to `ẋ`, per state component; off unless given.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disturbance: Option<PerturbationFile>,
+    /// `[sim.noise]`: added to the state the filter sees, per state component; off unless given.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise: Option<PerturbationFile>,
+    /// `[sim.plant]`: `"model.KEY" = VALUE` assignments that make the simulated plant differ
+    /// from the controller's model (model mismatch); empty: the plant is the model.
+    #[serde(skip_serializing_if = "toml::Table::is_empty")]
+    pub plant: toml::Table,
 }
 
 impl Default for SimFile {
     fn default() -> Self {
         SimFile {
             substeps: Settings::defaults(1).substeps,
+            seed: 0,
+            disturbance: None,
+            noise: None,
+            plant: toml::Table::new(),
         }
     }
+}
+
+/// `[sim.disturbance]` and `[sim.noise]`: `kind = "uniform"` with `bound` (each component drawn
+/// from `[-bound, bound]`) or `kind = "gaussian"` with `std` (zero mean).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerturbationFile {
+    /// `uniform` or `gaussian`.
+    pub kind: String,
+    /// Half-widths, one per state (`uniform`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bound: Option<Vec<f64>>,
+    /// Standard deviations, one per state (`gaussian`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub std: Option<Vec<f64>>,
 }

@@ -15,12 +15,13 @@ pub mod file;
 mod messages;
 pub mod models;
 mod overrides;
+mod params;
 pub mod reference;
 mod task;
 
 pub use file::{
     ControllerFile, InitialFile, InputFile, ModelFile, PartFile, PredicateFile, ReferenceFile,
-    ScenarioFile, SimFile, SolverFile, TaskFile,
+    PerturbationFile, ScenarioFile, SimFile, SolverFile, StateEntry, TaskFile,
 };
 pub use models::{ModelKind, MODEL_KINDS};
 pub use reference::{reference_variables, ExpressionReference, ReferenceInput};
@@ -84,6 +85,16 @@ pub struct Scenario {
     pub initial_state: Vec<f64>,
     /// Simulated time.
     pub duration: f64,
+    /// The scenario's parameters (`[params]`).
+    pub params: Vec<(String, crate::lang::Constant)>,
+    /// The simulated plant where `[sim.plant]` makes it differ from the model (mismatch).
+    pub sim_plant: Option<Box<dyn Plant>>,
+    /// The disturbance on `ẋ` (`[sim.disturbance]`).
+    pub disturbance: Option<crate::sim::Perturbation>,
+    /// The measurement noise (`[sim.noise]`).
+    pub noise: Option<crate::sim::Perturbation>,
+    /// The seed of the disturbance and the noise (`sim.seed`).
+    pub seed: u64,
     /// The complete file, defaults filled in and overrides applied.
     pub file: ScenarioFile,
 }
@@ -118,19 +129,58 @@ impl Scenario {
         let file = if overrides.is_empty() {
             file
         } else {
-            let mut table = toml::Table::try_from(&file).map_err(|e| parse_err(e.to_string()))?;
-            for assignment in overrides {
-                apply_override(&mut table, assignment.as_ref())?;
-            }
-            table.try_into().map_err(|e: toml::de::Error| {
-                let (assignment, message) = messages::override_error(overrides, &e);
-                ScenarioError::Override {
-                    assignment,
-                    message,
-                }
-            })?
+            let table = toml::Table::try_from(&file).map_err(|e| parse_err(e.to_string()))?;
+            Self::file_with(table, overrides)?
         };
         build(file, source_name)
+    }
+
+    /// The scenario file's complete table: every default filled in, as [`Scenario::from_table`]
+    /// takes it and `--set` keys address it.
+    pub fn complete_table(text: &str, source_name: &str) -> Result<toml::Table, ScenarioError> {
+        let parse_err = |message: String| ScenarioError::Parse {
+            source_name: source_name.to_string(),
+            message,
+        };
+        let file: ScenarioFile =
+            toml::from_str(text).map_err(|e| parse_err(messages::file_error(text, &e)))?;
+        toml::Table::try_from(&file).map_err(|e| parse_err(e.to_string()))
+    }
+
+    /// Loads a scenario from its complete table ([`Scenario::complete_table`], possibly changed
+    /// with [`set_key`]), then `overrides` as for [`Scenario::from_toml`].
+    pub fn from_table<S: AsRef<str>>(
+        table: toml::Table,
+        source_name: &str,
+        overrides: &[S],
+    ) -> Result<Scenario, ScenarioError> {
+        let file = if overrides.is_empty() {
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| ScenarioError::Parse {
+                    source_name: source_name.to_string(),
+                    message: e.message().trim().to_string(),
+                })?
+        } else {
+            Self::file_with(table, overrides)?
+        };
+        build(file, source_name)
+    }
+
+    fn file_with<S: AsRef<str>>(
+        mut table: toml::Table,
+        overrides: &[S],
+    ) -> Result<ScenarioFile, ScenarioError> {
+        for assignment in overrides {
+            apply_override(&mut table, assignment.as_ref())?;
+        }
+        table.try_into().map_err(|e: toml::de::Error| {
+            let (assignment, message) = messages::override_error(overrides, &e);
+            ScenarioError::Override {
+                assignment,
+                message,
+            }
+        })
     }
 
     /// A safety filter for this scenario's plant, task, settings and input bounds.
@@ -149,13 +199,51 @@ impl Scenario {
         &self,
         filter: &mut crate::filter::SafetyFilter,
     ) -> Result<crate::sim::Run, crate::sim::SimError> {
-        crate::sim::simulate(
+        crate::sim::simulate_under(
             self.plant.as_ref(),
             filter,
             &self.reference,
             &self.initial_state,
             self.duration,
+            &self.uncertainty(),
         )
+    }
+
+    /// This scenario's closed loop with `filter`, streamed to `sink` ([`crate::sim::simulate_uncertain`]).
+    pub fn simulate_with(
+        &self,
+        filter: &mut crate::filter::SafetyFilter,
+        sink: &mut dyn crate::sim::RunSink,
+    ) -> Result<crate::sim::RunEnd, crate::sim::SimError> {
+        crate::sim::simulate_uncertain(
+            self.plant.as_ref(),
+            filter,
+            &self.reference,
+            &self.initial_state,
+            self.duration,
+            &self.uncertainty(),
+            sink,
+        )
+    }
+
+    /// What makes a run of this scenario differ from the filter's model: `[sim.plant]`,
+    /// `[sim.disturbance]`, `[sim.noise]` and `sim.seed`.
+    pub fn uncertainty(&self) -> crate::sim::Uncertainty<'_> {
+        crate::sim::Uncertainty {
+            plant: self.sim_plant.as_deref(),
+            disturbance: self.disturbance.as_ref(),
+            noise: self.noise.as_ref(),
+            seed: self.seed,
+        }
+    }
+
+    /// The complete scenario as TOML: every default filled in, every override applied, so that
+    /// loading it gives this scenario again.
+    pub fn to_toml(&self) -> Result<String, ScenarioError> {
+        toml::to_string(&self.file).map_err(|e| ScenarioError::Parse {
+            source_name: self.name.clone(),
+            message: e.to_string(),
+        })
     }
 
     /// Always parts violated by the initial state at a window opening at `t = 0` (Assumption 1);
@@ -174,6 +262,23 @@ impl Scenario {
     }
 }
 
+/// Sets the dotted `key` of a complete scenario table ([`Scenario::complete_table`]) to `value`,
+/// as `--set KEY=VALUE` does; the error names the key and lists the valid ones.
+pub fn set_key(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), String> {
+    overrides::set_value(table, key, value)
+}
+
+/// The value at the dotted `key` of a scenario table, if it is there.
+pub fn get_key<'a>(table: &'a toml::Table, key: &str) -> Option<&'a toml::Value> {
+    overrides::get_value(table, key)
+}
+
+/// A TOML parse error of `text` as the scenario loader words it: line, column and the source
+/// line.
+pub fn describe_toml_error(text: &str, error: &toml::de::Error) -> String {
+    messages::file_error(text, error)
+}
+
 /// Builds and validates a scenario from its file structure.
 fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioError> {
     let invalid = |field: &str, message: String| ScenarioError::Invalid {
@@ -181,11 +286,22 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
         field: field.to_string(),
         message,
     };
+    let params = params::params_from(&file.params).map_err(|(f, msg)| invalid(&f, msg))?;
+    let given_state = match &file.initial.state {
+        Some(entries) => {
+            Some(params::resolve_state(entries, &params).map_err(|(f, msg)| invalid(&f, msg))?)
+        }
+        None => None,
+    };
     let context = models::BuildContext {
-        initial_state: file.initial.state.as_deref(),
+        initial_state: given_state.as_deref(),
+        params: &params,
     };
     let plant = models::model_from(&file.model, &context)
         .map_err(|e| invalid(&format!("model.{}", e.field), e.message))?;
+    params::check_clashes(&params, &task::model_variables(plant.as_ref()), plant.input_names())
+        .map_err(|(f, msg)| invalid(&f, msg))?;
+    let sim_plant = sim_plant_from(&file, &context).map_err(|(f, msg)| invalid(&f, msg))?;
     let (n, m) = (plant.state_dim(), plant.input_dim());
     let settings = settings_from(&file, m).map_err(|e| invalid(&e.field, e.message))?;
     let bounds = InputBounds {
@@ -195,7 +311,7 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
     bounds
         .validate(m)
         .map_err(|e| invalid(&e.field, e.message))?;
-    let initial_state = file.initial.state.clone().unwrap_or_else(|| vec![0.0; n]);
+    let initial_state = given_state.unwrap_or_else(|| vec![0.0; n]);
     if initial_state.len() != n {
         return Err(invalid(
             "initial.state",
@@ -209,9 +325,14 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
     if initial_state.iter().any(|v| !v.is_finite()) {
         return Err(invalid("initial.state", "must be finite".into()));
     }
-    let reference = reference::reference_from(&file.reference, plant.as_ref())
+    let reference = reference::reference_from(&file.reference, plant.as_ref(), &params)
         .map_err(|(f, msg)| invalid(&f, msg))?;
-    let task = task::task_from(&file, plant.as_ref()).map_err(|(f, msg)| invalid(&f, msg))?;
+    let task =
+        task::task_from(&file, plant.as_ref(), &params).map_err(|(f, msg)| invalid(&f, msg))?;
+    let disturbance = perturbation_from(file.sim.disturbance.as_ref(), "sim.disturbance", plant.as_ref())
+        .map_err(|(f, msg)| invalid(&f, msg))?;
+    let noise = perturbation_from(file.sim.noise.as_ref(), "sim.noise", plant.as_ref())
+        .map_err(|(f, msg)| invalid(&f, msg))?;
     if plant.braking().is_none() {
         if let Some(i) = task.always_indices().next() {
             return Err(invalid(
@@ -252,8 +373,98 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
         reference,
         initial_state,
         duration,
+        params,
+        sim_plant,
+        disturbance,
+        noise,
+        seed: file.sim.seed,
         file,
     })
+}
+
+/// The simulated plant of `[sim.plant]`: the model with `"model.KEY" = VALUE` assignments applied;
+/// `None` without any.
+fn sim_plant_from(
+    file: &ScenarioFile,
+    context: &models::BuildContext<'_>,
+) -> Result<Option<Box<dyn Plant>>, (String, String)> {
+    if file.sim.plant.is_empty() {
+        return Ok(None);
+    }
+    let mut model = toml::Table::try_from(&file.model)
+        .map_err(|e| ("model".to_string(), e.to_string()))?;
+    let mut root = toml::Table::new();
+    for (key, value) in &file.sim.plant {
+        let field = format!("sim.plant.\"{key}\"");
+        let Some(model_key) = key.strip_prefix("model.") else {
+            return Err((
+                field,
+                "must name a model key, `model.KEY` (the simulated plant differs from the model only in its parameters)".into(),
+            ));
+        };
+        if model_key == "kind" {
+            return Err((field, "the simulated plant is of the model's kind; change its parameters only".into()));
+        }
+        root.insert("model".into(), toml::Value::Table(std::mem::take(&mut model)));
+        let result = overrides::set_value(&mut root, key, value.clone());
+        if let Some(toml::Value::Table(t)) = root.remove("model") {
+            model = t;
+        }
+        result.map_err(|message| (field.clone(), message))?;
+    }
+    let model: ModelFile = toml::Value::Table(model)
+        .try_into()
+        .map_err(|e: toml::de::Error| ("sim.plant".to_string(), e.message().to_string()))?;
+    let plant = models::model_from(&model, context)
+        .map_err(|e| (format!("sim.plant: model.{}", e.field), e.message))?;
+    Ok(Some(plant))
+}
+
+/// `[sim.disturbance]` or `[sim.noise]`, checked against the model's states.
+fn perturbation_from(
+    file: Option<&PerturbationFile>,
+    table: &str,
+    plant: &dyn Plant,
+) -> Result<Option<crate::sim::Perturbation>, (String, String)> {
+    use crate::sim::Perturbation;
+    let Some(f) = file else { return Ok(None) };
+    let n = plant.state_dim();
+    let (key, values, other) = match f.kind.as_str() {
+        "uniform" => ("bound", &f.bound, ("std", &f.std)),
+        "gaussian" => ("std", &f.std, ("bound", &f.bound)),
+        kind => {
+            return Err((
+                format!("{table}.kind"),
+                format!("must be `uniform` (with `bound`) or `gaussian` (with `std`), got `{kind}`"),
+            ))
+        }
+    };
+    if other.1.is_some() {
+        return Err((
+            format!("{table}.{}", other.0),
+            format!("does not apply to kind = \"{}\"; give `{key}`", f.kind),
+        ));
+    }
+    let field = format!("{table}.{key}");
+    let Some(values) = values else {
+        return Err((
+            field,
+            format!("kind = \"{}\" needs `{key}`, one number ≥ 0 per state ({})", f.kind, plant.state_names().join(", ")),
+        ));
+    };
+    if values.len() != n {
+        return Err((
+            field,
+            format!("has {} entries, the model has {n} states ({})", values.len(), plant.state_names().join(", ")),
+        ));
+    }
+    if values.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+        return Err((field, "must be finite and ≥ 0".into()));
+    }
+    Ok(Some(match f.kind.as_str() {
+        "uniform" => Perturbation::Uniform(values.clone()),
+        _ => Perturbation::Gaussian(values.clone()),
+    }))
 }
 
 fn settings_from(

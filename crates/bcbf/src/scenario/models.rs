@@ -37,6 +37,8 @@ type BuildFn = fn(&mut ParamReader<'_>, &BuildContext<'_>) -> Result<Box<dyn Pla
 pub(super) struct BuildContext<'a> {
     /// `initial.state`, where the file gives it.
     pub initial_state: Option<&'a [f64]>,
+    /// The scenario's parameters, for an expression model's expressions.
+    pub params: &'a [(String, crate::lang::Constant)],
 }
 
 const EXPRESSION_KEYS: [&str; 10] = [
@@ -208,6 +210,7 @@ fn expression_model(
         brake: p.strings("brake")?,
         goal: p.strings("goal")?,
         constants: p.constants("constants")?,
+        params: context.params.to_vec(),
         substeps,
     };
     p.finish(Ok(()))?;

@@ -35,13 +35,37 @@ pub(super) fn apply_override(
     let (key, raw) = assignment
         .split_once('=')
         .ok_or_else(|| fail("expected KEY=VALUE".into()))?;
-    let path: Vec<&str> = key.trim().split('.').collect();
+    set_value(table, key.trim(), parse_value(raw.trim())).map_err(fail)
+}
+
+/// Sets the dotted `key` of a complete scenario table to `value`, as `--set` does; the error
+/// names the key and lists the valid ones.
+pub(crate) fn set_value(
+    table: &mut toml::Table,
+    key: &str,
+    value: toml::Value,
+) -> Result<(), String> {
+    let path: Vec<&str> = key.split('.').collect();
     let mut root = toml::Value::Table(std::mem::take(table));
-    let result = set_path(&mut root, &path, "", parse_value(raw.trim()));
+    let result = set_path(&mut root, &path, "", value);
     if let toml::Value::Table(t) = root {
         *table = t;
     }
-    result.map_err(fail)
+    result
+}
+
+/// The value at the dotted `key` of a table, if there is one.
+pub(crate) fn get_value<'a>(table: &'a toml::Table, key: &str) -> Option<&'a toml::Value> {
+    let mut parts = key.split('.');
+    let mut value = table.get(parts.next()?)?;
+    for part in parts {
+        value = match value {
+            toml::Value::Table(t) => t.get(part)?,
+            toml::Value::Array(a) => a.get(part.parse::<usize>().ok()?)?,
+            _ => return None,
+        };
+    }
+    Some(value)
 }
 
 /// Keys a table may hold that are absent when unset (their default depends on other fields), by
@@ -56,6 +80,8 @@ fn optional_keys(table_path: &str) -> &'static [&'static str] {
         "reference" => &["u", "offset", "amplitude", "frequency", "phase", "value"],
         "controller" => &["q", "feedback_parts"],
         "task.N" => &["lead"],
+        "sim" => &["disturbance", "noise", "plant"],
+        "sim.disturbance" | "sim.noise" => &["bound", "std"],
         "task.N.predicates.N" => &[
             "components",
             "center",
@@ -136,7 +162,8 @@ fn join_key(prefix: &str, key: &str) -> String {
     }
 }
 
-fn parse_value(raw: &str) -> toml::Value {
+/// A `--set` VALUE: a TOML value, or a bare word taken as a string.
+pub(crate) fn parse_value(raw: &str) -> toml::Value {
     let doc = format!("v = {raw}");
     match doc.parse::<toml::Table>() {
         Ok(mut t) => t

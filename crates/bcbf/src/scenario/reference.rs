@@ -84,6 +84,7 @@ impl Reference for ReferenceInput {
 pub(super) fn reference_from(
     r: &ReferenceFile,
     plant: &dyn Plant,
+    params: &[(String, crate::lang::Constant)],
 ) -> Result<ReferenceInput, (String, String)> {
     let m = plant.input_dim();
     let inputs = plant.input_names().join(", ");
@@ -139,7 +140,8 @@ pub(super) fn reference_from(
                     ),
                 ));
             }
-            ExpressionReference::parse(text, &reference_variables(plant))
+            let vars = super::params::with_params(reference_variables(plant), params);
+            ExpressionReference::parse(text, &vars)
                 .map(ReferenceInput::Expression)
                 .map_err(|(i, e)| (format!("reference.u.{i}"), format!("\n{e}")))
         }

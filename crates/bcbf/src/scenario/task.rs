@@ -5,9 +5,13 @@ use super::file::{PredicateFile, ScenarioFile, TaskFile};
 use crate::dynamics::Plant;
 use crate::spec::{Predicate, Shape, Side, StateFormula, Task, Temporal};
 
-pub(super) fn task_from(file: &ScenarioFile, plant: &dyn Plant) -> Result<Task, (String, String)> {
+pub(super) fn task_from(
+    file: &ScenarioFile,
+    plant: &dyn Plant,
+    params: &[(String, crate::lang::Constant)],
+) -> Result<Task, (String, String)> {
     let parts = match &file.task {
-        TaskFile::Text(text) => return task_from_text(text, plant),
+        TaskFile::Text(text) => return task_from_text(text, plant, params),
         TaskFile::Parts(parts) => parts,
     };
     if parts.is_empty() {
@@ -80,8 +84,13 @@ pub(super) fn variables_over(names: &[String], plant: &dyn Plant) -> crate::lang
     vars
 }
 
-fn task_from_text(text: &str, plant: &dyn Plant) -> Result<Task, (String, String)> {
-    crate::lang::parse_task(text, &model_variables(plant))
+fn task_from_text(
+    text: &str,
+    plant: &dyn Plant,
+    params: &[(String, crate::lang::Constant)],
+) -> Result<Task, (String, String)> {
+    let vars = super::params::with_params(model_variables(plant), params);
+    crate::lang::parse_task(text, &vars)
         .map_err(|e| ("task".to_string(), format!("\n{e}")))
 }
 
