@@ -208,8 +208,8 @@ fn main() -> ExitCode {
         } => {
             let result = match action {
                 Some(SweepAction::Merge { dirs, out, quiet }) => sweep::merge(&dirs, &out, quiet),
-                Some(SweepAction::Replay { dir, run: n, out }) => {
-                    sweep::replay(&dir, n, out).and_then(|(scenario, out)| {
+                Some(SweepAction::Replay { dir, run: n, out }) => sweep::replay(&dir, n, out)
+                    .and_then(|(scenario, out)| {
                         println!("wrote {}", scenario.display());
                         run(
                             Some(scenario),
@@ -219,8 +219,7 @@ fn main() -> ExitCode {
                             1,
                             Some(Plots { backup_every: 5 }),
                         )
-                    })
-                }
+                    }),
                 None => match file {
                     Some(file) => sweep::sweep(&sweep::SweepOptions {
                         file,

@@ -104,15 +104,18 @@ fn load(path: &Path, runs: Option<usize>, seed: Option<u64>) -> Result<Loaded> {
     let scenario = match &file.scenario {
         Some(rel) => {
             let p = path.parent().unwrap_or(Path::new(".")).join(rel);
-            let t = crate::read_limited(&p, "scenario")
-                .with_context(|| format!("{name}: scenario = \"{rel}\" (relative to the sweep file)"))?;
+            let t = crate::read_limited(&p, "scenario").with_context(|| {
+                format!("{name}: scenario = \"{rel}\" (relative to the sweep file)")
+            })?;
             Some((t, p.display().to_string()))
         }
         None => None,
     };
     let hash = sha256_hex(&[
         text.as_bytes(),
-        scenario.as_ref().map_or(b"<built-in>".as_slice(), |s| s.0.as_bytes()),
+        scenario
+            .as_ref()
+            .map_or(b"<built-in>".as_slice(), |s| s.0.as_bytes()),
         &file.runs.to_le_bytes(),
         &file.seed.to_le_bytes(),
     ]);
@@ -193,12 +196,7 @@ fn record(sweep: &Sweep, row: &RunRow) -> Vec<String> {
         match row.parts.get(k) {
             Some(p) => {
                 r.push(num(p.robustness));
-                r.push(
-                    p.reach_time
-                        .or(p.min_h)
-                        .map(num)
-                        .unwrap_or_default(),
-                );
+                r.push(p.reach_time.or(p.min_h).map(num).unwrap_or_default());
             }
             None => r.extend([String::new(), String::new()]),
         }
@@ -280,16 +278,26 @@ impl Tally {
             any |= c > 0;
         }
         self.runs_with_fallbacks += usize::from(any);
-        if matches!(status, RunStatus::Satisfied | RunStatus::Violated | RunStatus::Error) {
-            let key = if robustness.is_nan() { f64::NEG_INFINITY } else { robustness };
+        if matches!(
+            status,
+            RunStatus::Satisfied | RunStatus::Violated | RunStatus::Error
+        ) {
+            let key = if robustness.is_nan() {
+                f64::NEG_INFINITY
+            } else {
+                robustness
+            };
             self.worst.push((run, status, key));
-            self.worst.sort_by(|a, b| a.2.total_cmp(&b.2).then(a.0.cmp(&b.0)));
+            self.worst
+                .sort_by(|a, b| a.2.total_cmp(&b.2).then(a.0.cmp(&b.0)));
             self.worst.truncate(WORST_RUNS);
         }
         if run < FIGURE_RUNS {
             let first = col("seed").map_or(2, |i| i + 1);
             let last = col("status").unwrap_or(first);
-            let values = (first..last).map(|i| parse(rec.get(i).map(String::as_str))).collect();
+            let values = (first..last)
+                .map(|i| parse(rec.get(i).map(String::as_str)))
+                .collect();
             self.sample.push((run, status, robustness, values));
         }
         Ok(())
@@ -535,7 +543,9 @@ pub fn sweep(opts: &SweepOptions) -> Result<bool> {
     let loaded = load(&opts.file, opts.runs, opts.seed)?;
     let sweep = Arc::new(loaded.sweep);
     let total = sweep.run_count();
-    let mine: Vec<usize> = (opts.shard.index..total).step_by(opts.shard.count).collect();
+    let mine: Vec<usize> = (opts.shard.index..total)
+        .step_by(opts.shard.count)
+        .collect();
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("cannot create output directory {}", opts.out.display()))?;
     let traj_dir = opts.out.join("trajectories");
@@ -602,7 +612,15 @@ pub fn sweep(opts: &SweepOptions) -> Result<bool> {
         seed: sweep.file.seed,
         shards: vec![opts.shard],
     };
-    finish(&opts.out, &tally, &id, &parts, &sweep, interrupted, opts.quiet)?;
+    finish(
+        &opts.out,
+        &tally,
+        &id,
+        &parts,
+        &sweep,
+        interrupted,
+        opts.quiet,
+    )?;
     if interrupted {
         bail!(
             "interrupted after {} runs; their rows are in {}",
@@ -668,7 +686,10 @@ fn finish(
 
 /// `runs 1000: satisfied 912 (91.2 %, 95 % CI 89.3–92.8 %), violated 88, invalid 0, error 0`.
 fn summary_line(s: &Value) -> String {
-    let pct = |v: &Value| v.as_f64().map_or("–".to_string(), |x| format!("{:.1}", 100.0 * x));
+    let pct = |v: &Value| {
+        v.as_f64()
+            .map_or("–".to_string(), |x| format!("{:.1}", 100.0 * x))
+    };
     let ci = &s["satisfaction_rate"]["wilson95"];
     format!(
         "runs {}: satisfied {} ({} %, 95 % CI {}–{} %), violated {}, invalid {}, error {}; Always parts violated in {} run(s)",
@@ -737,7 +758,11 @@ pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<bool> {
         let head: Vec<String> = reader.headers()?.iter().map(String::from).collect();
         match &header {
             None => header = Some(head),
-            Some(h) if *h != head => bail!("{}: its columns differ from {}'s", path.display(), first.display()),
+            Some(h) if *h != head => bail!(
+                "{}: its columns differ from {}'s",
+                path.display(),
+                first.display()
+            ),
             Some(_) => {}
         }
         for rec in reader.records() {
@@ -752,7 +777,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<bool> {
     }
     rows.sort_by_key(|r| r.0);
     if let Some(w) = rows.windows(2).find(|w| w[0].0 == w[1].0) {
-        bail!("run {} appears twice: the same shard was given twice", w[0].0);
+        bail!(
+            "run {} appears twice: the same shard was given twice",
+            w[0].0
+        );
     }
     let header = header.unwrap_or_default();
     std::fs::create_dir_all(out)
@@ -762,7 +790,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<bool> {
         .with_context(|| format!("cannot write {}", runs_path.display()))?;
     w.write_record(&header)?;
     let loaded = reload(&s0)?;
-    let parts_count = header.iter().filter(|h| h.ends_with("_robustness") && h.starts_with("part")).count();
+    let parts_count = header
+        .iter()
+        .filter(|h| h.ends_with("_robustness") && h.starts_with("part"))
+        .count();
     let mut tally = Tally::new(header.clone(), parts_count);
     for (_, rec) in &rows {
         w.write_record(rec)?;
@@ -788,7 +819,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<bool> {
 
 fn parts_from_summary(s: &Value) -> Vec<(Temporal, (f64, f64))> {
     let mut parts = Vec::new();
-    for (key, op) in [("always_violated", Temporal::Always), ("eventually_missed", Temporal::Eventually)] {
+    for (key, op) in [
+        ("always_violated", Temporal::Always),
+        ("eventually_missed", Temporal::Eventually),
+    ] {
         for p in s[key].as_array().into_iter().flatten() {
             let k = p["part"].as_u64().unwrap_or(0) as usize;
             let a = p["interval"][0].as_f64().unwrap_or(0.0);

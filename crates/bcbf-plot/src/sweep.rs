@@ -45,7 +45,9 @@ fn font(size: f64) -> TextStyle<'static> {
     (FONT, size).into_font().color(&INK)
 }
 
-fn svg_of(draw: impl FnOnce(&DrawingArea<TaggedSvg, plotters::coord::Shift>) -> DrawResult<()>) -> Result<String, DrawError> {
+fn svg_of(
+    draw: impl FnOnce(&DrawingArea<TaggedSvg, plotters::coord::Shift>) -> DrawResult<()>,
+) -> Result<String, DrawError> {
     crate::register_font();
     let (backend, text) = TaggedSvg::new(SIZE, Tag::default());
     let root = backend.into_drawing_area();
@@ -122,7 +124,9 @@ pub fn robustness_svg(sample: &[SampleRun]) -> Result<String, DrawError> {
     svg_of(|root| {
         let (lo, hi) = values
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
         let (lo, hi) = if lo.is_finite() {
             (lo.min(0.0), hi.max(0.0))
         } else {
@@ -140,7 +144,10 @@ pub fn robustness_svg(sample: &[SampleRun]) -> Result<String, DrawError> {
         let top = counts.iter().copied().max().unwrap_or(1).max(1) as f64 * 1.1;
         let mut chart = ChartBuilder::on(root)
             .caption(
-                format!("Robustness of {} judged runs (≥ 0: satisfied)", values.len()),
+                format!(
+                    "Robustness of {} judged runs (≥ 0: satisfied)",
+                    values.len()
+                ),
                 font(17.0),
             )
             .margin(16)
@@ -187,7 +194,9 @@ pub fn scatter_svg(column: &str, index: usize, sample: &[SampleRun]) -> Result<S
             let (a, b) = points
                 .iter()
                 .map(f)
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                    (a.min(v), b.max(v))
+                });
             if a.is_finite() {
                 let pad = ((b - a) * 0.05).max(1e-6);
                 (a - pad, b + pad)
@@ -238,7 +247,11 @@ fn scatter_name(i: usize) -> String {
 pub fn write(dir: &Path, page: &SweepPage<'_>) -> Result<(), DrawError> {
     let io = |p: &Path, e: std::io::Error| DrawError(format!("cannot write {}: {e}", p.display()));
     let mut figures = vec![
-        ("rate.svg".to_string(), "Outcomes".to_string(), rate_svg(page.summary)?),
+        (
+            "rate.svg".to_string(),
+            "Outcomes".to_string(),
+            rate_svg(page.summary)?,
+        ),
         (
             "robustness.svg".to_string(),
             "Robustness".to_string(),
@@ -263,15 +276,16 @@ pub fn html(page: &SweepPage<'_>, figures: &[(String, String, String)]) -> Strin
     let cell = |v: &Value| match v {
         Value::Null => "–".to_string(),
         Value::String(t) => escape(t),
-        Value::Number(n) => n
-            .as_f64()
-            .map_or_else(|| n.to_string(), |x| {
+        Value::Number(n) => n.as_f64().map_or_else(
+            || n.to_string(),
+            |x| {
                 if x.fract() == 0.0 && x.abs() < 1e15 {
                     format!("{x:.0}")
                 } else {
                     format!("{x:.4}")
                 }
-            }),
+            },
+        ),
         other => escape(&other.to_string()),
     };
     let mut rows = String::new();
@@ -285,7 +299,10 @@ pub fn html(page: &SweepPage<'_>, figures: &[(String, String, String)]) -> Strin
         "runs_planned",
         "seed",
     ] {
-        rows += &format!("<tr><th>{key}</th><td data-key=\"{key}\">{}</td></tr>\n", cell(&s[key]));
+        rows += &format!(
+            "<tr><th>{key}</th><td data-key=\"{key}\">{}</td></tr>\n",
+            cell(&s[key])
+        );
     }
     let rate = &s["satisfaction_rate"];
     rows += &format!(

@@ -269,7 +269,15 @@ pub fn simulate_under<P: Plant + ?Sized, R: Reference + ?Sized>(
         fallbacks: FallbackCounts::default(),
         window_start_violations: Vec::new(),
     };
-    let end = simulate_uncertain(plant, filter, reference, x0, duration, uncertainty, &mut run)?;
+    let end = simulate_uncertain(
+        plant,
+        filter,
+        reference,
+        x0,
+        duration,
+        uncertainty,
+        &mut run,
+    )?;
     run.final_state = end.final_state;
     run.final_time = end.final_time;
     run.fallbacks = end.fallbacks;
@@ -321,7 +329,11 @@ impl Perturbation {
         match self {
             Perturbation::Uniform(b) => {
                 for (o, &b) in out.iter_mut().zip(b) {
-                    *o = if b > 0.0 { rng.random_range(-b..=b) } else { 0.0 };
+                    *o = if b > 0.0 {
+                        rng.random_range(-b..=b)
+                    } else {
+                        0.0
+                    };
                 }
             }
             Perturbation::Gaussian(s) => {

@@ -20,8 +20,8 @@ pub mod reference;
 mod task;
 
 pub use file::{
-    ControllerFile, InitialFile, InputFile, ModelFile, PartFile, PredicateFile, ReferenceFile,
-    PerturbationFile, ScenarioFile, SimFile, SolverFile, StateEntry, TaskFile,
+    ControllerFile, InitialFile, InputFile, ModelFile, PartFile, PerturbationFile, PredicateFile,
+    ReferenceFile, ScenarioFile, SimFile, SolverFile, StateEntry, TaskFile,
 };
 pub use models::{ModelKind, MODEL_KINDS};
 pub use reference::{reference_variables, ExpressionReference, ReferenceInput};
@@ -299,8 +299,12 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
     };
     let plant = models::model_from(&file.model, &context)
         .map_err(|e| invalid(&format!("model.{}", e.field), e.message))?;
-    params::check_clashes(&params, &task::model_variables(plant.as_ref()), plant.input_names())
-        .map_err(|(f, msg)| invalid(&f, msg))?;
+    params::check_clashes(
+        &params,
+        &task::model_variables(plant.as_ref()),
+        plant.input_names(),
+    )
+    .map_err(|(f, msg)| invalid(&f, msg))?;
     let sim_plant = sim_plant_from(&file, &context).map_err(|(f, msg)| invalid(&f, msg))?;
     let (n, m) = (plant.state_dim(), plant.input_dim());
     let settings = settings_from(&file, m).map_err(|e| invalid(&e.field, e.message))?;
@@ -329,8 +333,12 @@ fn build(file: ScenarioFile, source_name: &str) -> Result<Scenario, ScenarioErro
         .map_err(|(f, msg)| invalid(&f, msg))?;
     let task =
         task::task_from(&file, plant.as_ref(), &params).map_err(|(f, msg)| invalid(&f, msg))?;
-    let disturbance = perturbation_from(file.sim.disturbance.as_ref(), "sim.disturbance", plant.as_ref())
-        .map_err(|(f, msg)| invalid(&f, msg))?;
+    let disturbance = perturbation_from(
+        file.sim.disturbance.as_ref(),
+        "sim.disturbance",
+        plant.as_ref(),
+    )
+    .map_err(|(f, msg)| invalid(&f, msg))?;
     let noise = perturbation_from(file.sim.noise.as_ref(), "sim.noise", plant.as_ref())
         .map_err(|(f, msg)| invalid(&f, msg))?;
     if plant.braking().is_none() {
@@ -391,8 +399,8 @@ fn sim_plant_from(
     if file.sim.plant.is_empty() {
         return Ok(None);
     }
-    let mut model = toml::Table::try_from(&file.model)
-        .map_err(|e| ("model".to_string(), e.to_string()))?;
+    let mut model =
+        toml::Table::try_from(&file.model).map_err(|e| ("model".to_string(), e.to_string()))?;
     let mut root = toml::Table::new();
     for (key, value) in &file.sim.plant {
         let field = format!("sim.plant.\"{key}\"");
@@ -403,9 +411,15 @@ fn sim_plant_from(
             ));
         };
         if model_key == "kind" {
-            return Err((field, "the simulated plant is of the model's kind; change its parameters only".into()));
+            return Err((
+                field,
+                "the simulated plant is of the model's kind; change its parameters only".into(),
+            ));
         }
-        root.insert("model".into(), toml::Value::Table(std::mem::take(&mut model)));
+        root.insert(
+            "model".into(),
+            toml::Value::Table(std::mem::take(&mut model)),
+        );
         let result = overrides::set_value(&mut root, key, value.clone());
         if let Some(toml::Value::Table(t)) = root.remove("model") {
             model = t;
@@ -435,7 +449,9 @@ fn perturbation_from(
         kind => {
             return Err((
                 format!("{table}.kind"),
-                format!("must be `uniform` (with `bound`) or `gaussian` (with `std`), got `{kind}`"),
+                format!(
+                    "must be `uniform` (with `bound`) or `gaussian` (with `std`), got `{kind}`"
+                ),
             ))
         }
     };
@@ -449,13 +465,21 @@ fn perturbation_from(
     let Some(values) = values else {
         return Err((
             field,
-            format!("kind = \"{}\" needs `{key}`, one number ≥ 0 per state ({})", f.kind, plant.state_names().join(", ")),
+            format!(
+                "kind = \"{}\" needs `{key}`, one number ≥ 0 per state ({})",
+                f.kind,
+                plant.state_names().join(", ")
+            ),
         ));
     };
     if values.len() != n {
         return Err((
             field,
-            format!("has {} entries, the model has {n} states ({})", values.len(), plant.state_names().join(", ")),
+            format!(
+                "has {} entries, the model has {n} states ({})",
+                values.len(),
+                plant.state_names().join(", ")
+            ),
         ));
     }
     if values.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {

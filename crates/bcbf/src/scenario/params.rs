@@ -10,7 +10,9 @@ const MAX_ENTRIES: usize = 8;
 
 /// The parameters of `[params]`, checked: each a finite number or a list of 1 to 8 finite
 /// numbers, named as the task language names things. Errors are `(field, message)`.
-pub(super) fn params_from(table: &toml::Table) -> Result<Vec<(String, Constant)>, (String, String)> {
+pub(super) fn params_from(
+    table: &toml::Table,
+) -> Result<Vec<(String, Constant)>, (String, String)> {
     let mut out = Vec::with_capacity(table.len());
     for (name, value) in table {
         let field = format!("params.{name}");
@@ -47,12 +49,12 @@ pub(super) fn params_from(table: &toml::Table) -> Result<Vec<(String, Constant)>
             }
             other => match number(other) {
                 Some(x) => Constant::Number(x),
-                None => {
-                    return Err((
-                        field,
-                        format!("must be a number or a list of 1 to {MAX_ENTRIES} numbers, got `{other}`"),
-                    ))
-                }
+                None => return Err((
+                    field,
+                    format!(
+                        "must be a number or a list of 1 to {MAX_ENTRIES} numbers, got `{other}`"
+                    ),
+                )),
             },
         };
         let finite = match &constant {
@@ -89,7 +91,8 @@ pub(super) fn check_clashes(
         if clash {
             return Err((
                 format!("params.{name}"),
-                        "is also the name of one of the model's variables or inputs; choose another name".into(),
+                "is also the name of one of the model's variables or inputs; choose another name"
+                    .into(),
             ));
         }
     }
@@ -116,7 +119,9 @@ pub(super) fn resolve_state(
                     _ => {
                         return Err((
                             field,
-                            format!("`{text}` is not a number: an initial state entry is one number"),
+                            format!(
+                                "`{text}` is not a number: an initial state entry is one number"
+                            ),
                         ))
                     }
                 }

@@ -90,8 +90,7 @@ fn task_from_text(
     params: &[(String, crate::lang::Constant)],
 ) -> Result<Task, (String, String)> {
     let vars = super::params::with_params(model_variables(plant), params);
-    crate::lang::parse_task(text, &vars)
-        .map_err(|e| ("task".to_string(), format!("\n{e}")))
+    crate::lang::parse_task(text, &vars).map_err(|e| ("task".to_string(), format!("\n{e}")))
 }
 
 fn predicate_from(

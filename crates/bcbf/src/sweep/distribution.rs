@@ -96,7 +96,9 @@ impl Distribution {
                     Distribution::Grid(items.clone())
                 })
             }
-            other => Err(format!("unknown distribution `{other}`; expected {expected}")),
+            other => Err(format!(
+                "unknown distribution `{other}`; expected {expected}"
+            )),
         }
     }
 
@@ -162,13 +164,20 @@ impl Distribution {
     /// value), `Some(n)` for a vector of `n` numbers.
     pub fn width(&self) -> Option<usize> {
         match self {
-            Distribution::Uniform { lower, vector, .. } | Distribution::Normal { mean: lower, vector, .. } => {
-                vector.then_some(lower.len())
-            }
+            Distribution::Uniform { lower, vector, .. }
+            | Distribution::Normal {
+                mean: lower,
+                vector,
+                ..
+            } => vector.then_some(lower.len()),
             Distribution::Choice(items) | Distribution::Grid(items) => match &items[0] {
                 toml::Value::Array(a)
-                    if items.iter().all(|v| matches!(v, toml::Value::Array(b) if b.len() == a.len()))
-                        && a.iter().all(|x| matches!(x, toml::Value::Float(_) | toml::Value::Integer(_))) =>
+                    if items
+                        .iter()
+                        .all(|v| matches!(v, toml::Value::Array(b) if b.len() == a.len()))
+                        && a.iter().all(|x| {
+                            matches!(x, toml::Value::Float(_) | toml::Value::Integer(_))
+                        }) =>
                 {
                     Some(a.len())
                 }
@@ -207,8 +216,16 @@ fn fits(v: &toml::Value, shape: Shape) -> bool {
 
 /// `[a, b]` for a number key, `[[a...], [b...]]` for a vector key of the right length; all
 /// finite.
-fn pair(value: &toml::Value, shape: Option<Shape>, kind: &str) -> Result<(Vec<f64>, Vec<f64>, bool), String> {
-    let what = if kind == "uniform" { "[lower, upper]" } else { "[mean, std]" };
+fn pair(
+    value: &toml::Value,
+    shape: Option<Shape>,
+    kind: &str,
+) -> Result<(Vec<f64>, Vec<f64>, bool), String> {
+    let what = if kind == "uniform" {
+        "[lower, upper]"
+    } else {
+        "[mean, std]"
+    };
     let Some(shape) = shape else {
         return Err(format!(
             "{kind} applies to keys that hold a number or a list of numbers; use `choice` or `grid` for this key"
@@ -218,7 +235,10 @@ fn pair(value: &toml::Value, shape: Option<Shape>, kind: &str) -> Result<(Vec<f6
         return Err(format!("{kind}: expected {what}, got `{value}`"));
     };
     if ends.len() != 2 {
-        return Err(format!("{kind}: expected {what}, two entries; got {}", ends.len()));
+        return Err(format!(
+            "{kind}: expected {what}, two entries; got {}",
+            ends.len()
+        ));
     }
     let read = |v: &toml::Value| -> Result<Vec<f64>, String> {
         match (shape, v) {

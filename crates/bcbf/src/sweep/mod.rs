@@ -133,7 +133,8 @@ impl Sweep {
             source_name: source_name.to_string(),
             error,
         };
-        let mut base = Scenario::complete_table(scenario_text, scenario_name).map_err(scenario_err)?;
+        let mut base =
+            Scenario::complete_table(scenario_text, scenario_name).map_err(scenario_err)?;
         if !file.sim.is_empty() {
             let sim = base
                 .entry("sim")
@@ -215,7 +216,8 @@ impl Sweep {
         let (mut g, d) = (run % grid, run / grid);
         let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(self.file.seed);
         rng.set_stream(d as u64);
-        let sim_seed: u64 = rng.random();
+        // 63 bits, so that the seed is a TOML integer when the run's scenario is written out.
+        let sim_seed: u64 = rng.random::<u64>() >> 1;
         let values = self
             .vary
             .iter()
