@@ -142,6 +142,7 @@ fn report_loads_animates_and_renders_in_chromium() {
         return;
     };
     let report = paper_report();
+    let sweep = small_sweep(&report);
     let profile = report.with_file_name("chromium-profile");
     let port = free_port();
     let driver = Driver(
@@ -160,11 +161,11 @@ fn report_loads_animates_and_renders_in_chromium() {
         .enable_all()
         .build()
         .expect("a tokio runtime");
-    runtime.block_on(check_report(port, &chromium, &profile, &report));
+    runtime.block_on(check_report(port, &chromium, &profile, &report, &sweep));
     drop(driver);
 }
 
-async fn check_report(port: u16, chromium: &Path, profile: &Path, report: &Path) {
+async fn check_report(port: u16, chromium: &Path, profile: &Path, report: &Path, sweep: &Path) {
     let caps = json!({
         "goog:chromeOptions": {
             "binary": chromium.to_string_lossy(),
@@ -185,7 +186,10 @@ async fn check_report(port: u16, chromium: &Path, profile: &Path, report: &Path)
         .connect(&format!("http://127.0.0.1:{port}"))
         .await
         .expect("a WebDriver session in headless chromium");
-    let result = scenario(&client, report).await;
+    let mut result = scenario(&client, report).await;
+    if result.is_ok() {
+        result = sweep_page(&client, sweep).await;
+    }
     let _ = client.close().await;
     if let Err(e) = result {
         panic!("{e}");
@@ -290,6 +294,89 @@ async fn scenario(client: &Client, report: &Path) -> Checked {
         return Err(format!("console errors while animating: {log}"));
     }
     Ok(())
+}
+
+/// A sweep of 4 paper runs from other starts, beside the report; returns its `sweep.html`.
+fn small_sweep(report: &Path) -> PathBuf {
+    let dir = report.with_file_name("sweep");
+    let file = report.with_file_name("sweep.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "scenario = \"{}/../../scenarios/paper.toml\"\nruns = 4\nseed = 2\n[vary]\n\"initial.state\" = {{ uniform = [[-0.3, -0.3, 0, 0], [0.3, 0.3, 0.5, 0.5]] }}\n",
+            env!("CARGO_MANIFEST_DIR")
+        ),
+    )
+    .expect("the sweep file is written");
+    let o = Command::new(env!("CARGO_BIN_EXE_bcbf"))
+        .args(["sweep", "--quiet", "--out"])
+        .arg(&dir)
+        .arg(&file)
+        .output()
+        .expect("the binary runs");
+    assert!(
+        matches!(o.status.code(), Some(0 | 1)),
+        "stderr: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    dir.join("sweep.html")
+}
+
+/// The sweep page loads without console errors, its summary table says what summary.json says,
+/// and every figure is drawn (a non-empty box) and the page is not blank.
+async fn sweep_page(client: &Client, page: &Path) -> Checked {
+    let url = format!("file://{}", page.display());
+    client
+        .goto(&url)
+        .await
+        .map_err(|e| format!("goto {url}: {e}"))?;
+    let title = client.title().await.map_err(|e| e.to_string())?;
+    if !title.contains("bcbf sweep") {
+        return Err(format!("unexpected sweep page title {title:?}"));
+    }
+    let log = client
+        .issue_cmd(BrowserLog)
+        .await
+        .map_err(|e| e.to_string())?;
+    if log
+        .as_array()
+        .into_iter()
+        .flatten()
+        .any(|e| e["level"] == "SEVERE")
+    {
+        return Err(format!("console errors on the sweep page: {log}"));
+    }
+    let summary: Value = serde_json::from_str(
+        &std::fs::read_to_string(page.with_file_name("summary.json")).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())?;
+    let runs = client
+        .execute(
+            "return document.querySelector('td[data-key=\"runs\"]').textContent;",
+            vec![],
+        )
+        .await
+        .map_err(|e| e.to_string())?;
+    if runs.as_str() != Some(summary["runs"].to_string().as_str()) {
+        return Err(format!(
+            "the page says {runs} runs, summary.json {}",
+            summary["runs"]
+        ));
+    }
+    let boxes = client
+        .execute(
+            "return [...document.querySelectorAll('figure svg')].map(s => { const r = s.getBoundingClientRect(); return [r.width, r.height]; });",
+            vec![],
+        )
+        .await
+        .map_err(|e| e.to_string())?;
+    let boxes = boxes.as_array().cloned().unwrap_or_default();
+    // Outcomes, robustness and one figure per drawn value (4 state components).
+    if boxes.len() != 6 || boxes.iter().any(|b| b[0].as_f64().unwrap_or(0.0) < 100.0) {
+        return Err(format!("sweep figures: {boxes:?}"));
+    }
+    let shot = client.screenshot().await.map_err(|e| e.to_string())?;
+    check_not_blank(&shot)
 }
 
 async fn text_of(client: &Client, id: &str) -> Result<String, String> {

@@ -49,12 +49,14 @@ pub(super) fn params_from(
             }
             other => match number(other) {
                 Some(x) => Constant::Number(x),
-                None => return Err((
-                    field,
-                    format!(
+                None => {
+                    return Err((
+                        field,
+                        format!(
                         "must be a number or a list of 1 to {MAX_ENTRIES} numbers, got `{other}`"
                     ),
-                )),
+                    ))
+                }
             },
         };
         let finite = match &constant {
