@@ -307,3 +307,58 @@ fn bad_sweeps_are_exit_2_with_the_file_and_the_key() {
         stderr(&o)
     );
 }
+
+#[test]
+fn ctrl_c_stops_cleanly_and_keeps_the_finished_rows() {
+    let dir = temp_dir("sigint");
+    let sweep = dir.join("long.toml");
+    std::fs::write(
+        &sweep,
+        format!(
+            "scenario = \"{}/paper.toml\"\nruns = 500\n[vary]\n\"initial.state\" = {{ uniform = [[-0.3, -0.3, 0, 0], [0.3, 0.3, 0, 0]] }}\n",
+            scenarios()
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bcbf"))
+        .args([
+            "sweep",
+            sweep.to_str().unwrap(),
+            "--jobs",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let rows_now = || {
+        std::fs::read_to_string(out.join("runs.csv"))
+            .map(|t| t.lines().count().saturating_sub(1))
+            .unwrap_or(0)
+    };
+    let started = std::time::Instant::now();
+    while rows_now() < 2 && started.elapsed() < std::time::Duration::from_secs(120) {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let output = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{err}");
+    assert!(err.contains("interrupted after"), "{err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["interrupted"], true);
+    let kept = rows(&out);
+    assert_eq!(summary["runs"].as_u64().unwrap() as usize, kept.len());
+    assert!(kept.len() >= 2 && kept.len() < 500, "{}", kept.len());
+    assert!(kept.values().all(|r| r
+        .iter()
+        .any(|c| c == "status=satisfied" || c == "status=violated")));
+}

@@ -263,3 +263,70 @@ fn plant_mismatch_changes_the_simulated_plant_only() {
     assert_eq!(heavy.settings.dt, base.settings.dt);
     assert_ne!(final_state(&heavy), final_state(&base));
 }
+
+#[test]
+fn expression_models_read_parameters() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../scenarios/custom_robot.toml"
+    ))
+    .unwrap();
+    // The braking law's gain as a scenario parameter instead of a model constant.
+    let with_param = text
+        .replace("\"-brake_gain * v\"", "\"-stop_gain * v\"")
+        .replace("[params]\n", "[params]\nstop_gain = 2.0\n");
+    let a = load(
+        &text,
+        &[
+            "duration=1",
+            "params.safety_end=1",
+            "params.target1_start=0",
+            "params.target1_end=1",
+            "params.target2_start=0",
+            "params.target2_end=1",
+            "controller.horizon=1",
+        ],
+    );
+    let b = load(
+        &with_param,
+        &[
+            "duration=1",
+            "params.safety_end=1",
+            "params.target1_start=0",
+            "params.target1_end=1",
+            "params.target2_start=0",
+            "params.target2_end=1",
+            "controller.horizon=1",
+        ],
+    );
+    let (a, b) = (a.unwrap(), b.unwrap());
+    let brake = |s: &Scenario| {
+        let x = [0.0, 0.0, 0.0, 1.0, 0.5];
+        let mut u = [0.0; 2];
+        let mut jac = nalgebra::DMatrix::zeros(2, 5);
+        s.plant.braking().unwrap().braking_input(
+            &x,
+            &s.bounds.lower,
+            &s.bounds.upper,
+            &mut u,
+            &mut jac,
+        );
+        u
+    };
+    assert_eq!(brake(&a), brake(&b));
+    let c = load(
+        &with_param,
+        &[
+            "duration=1",
+            "params.safety_end=1",
+            "params.target1_start=0",
+            "params.target1_end=1",
+            "params.target2_start=0",
+            "params.target2_end=1",
+            "controller.horizon=1",
+            "params.stop_gain=3",
+        ],
+    )
+    .unwrap();
+    assert_ne!(brake(&a), brake(&c));
+}
