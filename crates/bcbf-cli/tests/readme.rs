@@ -46,13 +46,22 @@ fn the_readme_lists_every_shipped_scenario_and_names_no_missing_file() {
     assert!(scenarios.len() >= 8, "{scenarios:?}");
     let listed = named(&readme, "scenarios");
     let missing: Vec<_> = scenarios.difference(&listed).collect();
-    assert!(missing.is_empty(), "scenarios the README does not name: {missing:?}");
+    assert!(
+        missing.is_empty(),
+        "scenarios the README does not name: {missing:?}"
+    );
     let stale: Vec<_> = listed.difference(&scenarios).collect();
-    assert!(stale.is_empty(), "files the README names that do not exist: {stale:?}");
+    assert!(
+        stale.is_empty(),
+        "files the README names that do not exist: {stale:?}"
+    );
     let sweeps = shipped("sweeps");
     let named_sweeps = named(&readme, "sweeps");
     let stale: Vec<_> = named_sweeps.difference(&sweeps).collect();
-    assert!(stale.is_empty(), "sweeps the README names that do not exist: {stale:?}");
+    assert!(
+        stale.is_empty(),
+        "sweeps the README names that do not exist: {stale:?}"
+    );
     let doc = std::fs::read_to_string(root().join("docs/sweep.md")).unwrap();
     for s in &sweeps {
         let name = s.trim_start_matches("sweeps/");

@@ -92,14 +92,19 @@ fn parameter_errors_name_the_parameter() {
     // A window bound must be a number parameter.
     let e = error(&SMALL.replace("F[a, b]", "F[a, c]"), &[]);
     assert!(
-        e.contains("the parameter `c` is a vector of 2; a window bound must be a number"),
+        e.contains("a window bound must be a number, got a vector of length 2"),
         "{e}"
     );
     let e = error(&SMALL.replace("F[a, b]", "F[a, bb]"), &[]);
     assert!(
-        e.contains("`bb` is not a parameter (the number parameters are"),
+        e.contains("unknown variable `bb`") && e.contains("the parameters are"),
         "{e}"
     );
+    // A bound may be arithmetic of numbers and parameters, but not of the state.
+    let s = load(&SMALL.replace("F[a, b]", "F[a, a + 2 * 1.25]"), &[]).unwrap();
+    assert_eq!(s.task.parts()[1].b, 3.5);
+    let e = error(&SMALL.replace("F[a, b]", "F[a, px]"), &[]);
+    assert!(e.contains("it cannot read the state variable `px`"), "{e}");
     // An unknown name in an expression lists the parameters.
     let e = error(&SMALL.replace("norm(p - goal)", "norm(p - gaol)"), &[]);
     assert!(

@@ -278,13 +278,11 @@ impl<'a> Compiler<'a> {
             )
         };
         let a = match &interval.lo {
-            (Bound::Num(v), _) => *v,
-            (Bound::Name(name), span) => self.bound_constant(name, span)?,
+            (Bound::Expr(node), _) => self.bound_value(node)?,
             (_, span) => return Err(unbounded(span)),
         };
         let b = match &interval.hi {
-            (Bound::Num(v), _) => *v,
-            (Bound::Name(name), span) => self.bound_constant(name, span)?,
+            (Bound::Expr(node), _) => self.bound_value(node)?,
             (_, span) => return Err(unbounded(span)),
         };
         if interval.close.0 != ']' {
@@ -474,38 +472,30 @@ impl<'a> Compiler<'a> {
         }
     }
 
-    /// A window bound written as a name: a number parameter.
-    fn bound_constant(&self, name: &str, span: &Range<usize>) -> Res<f64> {
-        match self.vars.constant(name) {
-            Some(Constant::Number(v)) => Ok(*v),
-            Some(Constant::Vector(v)) => Err(self.err(
-                span.start,
-                format!(
-                    "the parameter `{name}` is a vector of {}; a window bound must be a number",
-                    v.len()
-                ),
-            )),
-            None => {
-                let names: Vec<&str> = self
-                    .vars
-                    .constants()
-                    .iter()
-                    .filter(|(_, c)| matches!(c, Constant::Number(_)))
-                    .map(|(n, _)| n.as_str())
-                    .collect();
-                let known = if names.is_empty() {
-                    "there are no number parameters".to_string()
-                } else {
-                    format!("the number parameters are {}", names.join(", "))
-                };
-                Err(self.err(
-                    span.start,
+    /// A window bound: a number, or an arithmetic expression of numbers and number parameters
+    /// (`target_start + 1.6`), which must not read the state.
+    fn bound_value(&self, node: &Node) -> Res<f64> {
+        let mut used = Slots::FirstUse(Vec::new());
+        let e = self.expr(node, &mut used)?;
+        if let Slots::FirstUse(names) = &used {
+            if let Some(name) = names.first() {
+                return Err(self.err(
+                    node.span.start,
                     format!(
-                        "a window bound is a number or a number parameter; `{name}` is not a parameter ({known})"
+                        "a window bound is a number, or an expression of numbers and parameters; it cannot read the state variable `{name}`"
                     ),
-                ))
+                ));
             }
         }
+        self.expect_scalar(&e, node, "a window bound")?;
+        let v = e.value(&|_| 0.0).scalar();
+        if !v.is_finite() {
+            return Err(self.err(
+                node.span.start,
+                format!("a window bound must be finite, got {v}"),
+            ));
+        }
+        Ok(v)
     }
 
     fn unknown_name(&self, at: usize, name: &str) -> LangError {

@@ -145,9 +145,8 @@ pub(crate) enum CmpOp {
 /// One end of an interval as written.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Bound {
-    Num(f64),
-    /// A name: a scenario parameter (a number) when the task is compiled.
-    Name(String),
+    /// An arithmetic expression of numbers and number parameters (`3`, `t1 + len`).
+    Expr(Box<Node>),
     Inf,
     Missing,
 }
@@ -539,11 +538,10 @@ fn bound(i: &mut In<'_>) -> PResult<(Bound, Range<usize>)> {
     let parsed = opt(alt((
         keyword(&["inf", "infinity", "Inf"]).map(|(_, s)| (Bound::Inf, s)),
         tok("∞").map(|s| (Bound::Inf, s)),
-        (opt(tok("-")), number).map(|(minus, (v, s))| match minus {
-            Some(m) => (Bound::Num(-v), m.start..s.end),
-            None => (Bound::Num(v), s),
+        arith.map(|n| {
+            let span = n.span.clone();
+            (Bound::Expr(Box::new(n)), span)
         }),
-        name.map(|(n, s)| (Bound::Name(n.to_string()), s)),
     )))
     .parse_next(i)?;
     Ok(parsed.unwrap_or((Bound::Missing, start..start)))
