@@ -93,6 +93,7 @@ pub mod filter;
 pub mod lang;
 pub mod messages;
 pub mod monitor;
+pub mod plan;
 pub mod scenario;
 pub mod sensitivity;
 pub mod settings;
