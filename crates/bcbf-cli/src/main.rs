@@ -2,7 +2,8 @@
 //! write the trajectory, the backup trajectories, a summary, the figures and an HTML report.
 //!
 //! Exit status: 0 when the run completed and the monitor says the task holds, 1 when it completed
-//! and the task is violated, 2 on bad input or an internal failure.
+//! and the task is violated, 2 on bad input or an internal failure. `bcbf plan` exits 0 when its
+//! plan is certified and 1 when none is found or the task is proven infeasible.
 
 /// `print!` that ignores a closed standard output (`bcbf check | head -1`) instead of panicking;
 /// the exit status stays the command's own.
@@ -23,6 +24,7 @@ macro_rules! println {
 
 mod figures;
 mod output;
+mod plan;
 mod summary;
 mod trace;
 
@@ -82,6 +84,28 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+    /// Search an input trajectory for the whole task from the initial state, within the input
+    /// bounds and ignoring the reference, and certify it with the monitor (docs/plan.md). Exit 0
+    /// when certified, 1 when not found or proven infeasible, 2 on bad input.
+    Plan {
+        /// Scenario file (TOML); without it the built-in paper scenario.
+        scenario: Option<PathBuf>,
+        /// Output directory for plan.json, plan.csv and plan.svg/.png.
+        #[arg(long, default_value = "bcbf-out")]
+        out: PathBuf,
+        /// Override a scenario field by its dotted TOML path, as for `run`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Print plan.json on standard output instead of the summary.
+        #[arg(long)]
+        json: bool,
+        /// Plan for the Always parts only: is there a trajectory that keeps every Always part?
+        #[arg(long)]
+        safety_only: bool,
+        /// Do not draw the trajectory figure.
+        #[arg(long)]
+        no_plots: bool,
+    },
     /// Evaluate a task on a recorded trace (CSV with a column `t` and one per variable).
     Monitor {
         /// The trace; columns not used by the task are ignored, samples may be uneven.
@@ -134,6 +158,32 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        Command::Plan {
+            scenario,
+            out,
+            set,
+            json,
+            safety_only,
+            no_plots,
+        } => {
+            let args = plan::PlanArgs {
+                out: &out,
+                json,
+                safety_only,
+                no_plots,
+            };
+            match load_scenario(&scenario, &set).and_then(|s| {
+                s.filter().with_context(|| source_name(&scenario))?;
+                plan::plan(&s, &args)
+            }) {
+                Ok(bcbf::plan::PlanStatus::Certified) => ExitCode::from(0),
+                Ok(_) => ExitCode::from(1),
+                Err(e) => {
+                    eprintln!("bcbf: error: {e:#}");
+                    ExitCode::from(2)
+                }
+            }
+        }
         Command::Monitor {
             trace,
             task,

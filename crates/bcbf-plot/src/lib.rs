@@ -276,6 +276,39 @@ pub fn render_svg(
     prepared.svg(figure).map(|(svg, _)| svg)
 }
 
+/// Writes one figure as `STEM.svg` and `STEM.png` into `dir` (which must exist), e.g. the
+/// trajectory figure of a plan as `plan.svg`/`plan.png`. Never fails as a whole: every file that
+/// could not be written is listed in [`Written::errors`].
+pub fn write_figure(
+    dir: &Path,
+    stem: &str,
+    figure: Figure,
+    data: &RunData<'_>,
+    options: &Options,
+) -> Written {
+    register_font();
+    let prepared = Prepared {
+        data: *data,
+        workspace: Workspace::new(data),
+        options: options.clone(),
+    };
+    let mut written = Written::default();
+    match prepared.svg(figure) {
+        Ok((svg, _)) => write_file(
+            &dir.join(format!("{stem}.svg")),
+            svg.as_bytes(),
+            &mut written,
+        ),
+        Err(e) => written.errors.push(e),
+    }
+    let path = dir.join(format!("{stem}.png"));
+    match prepared.png(figure, &path) {
+        Ok(()) => written.files.push(path),
+        Err(e) => written.errors.push(e),
+    }
+    written
+}
+
 /// Writes `NAME.svg` and `NAME.png` for every figure and `report.html` into `dir` (which must
 /// exist). `summary` is the run's `summary.json` content, shown in the report's tables. Never
 /// fails as a whole: every file that could not be written is listed in [`Written::errors`].

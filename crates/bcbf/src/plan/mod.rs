@@ -261,6 +261,8 @@ pub struct PlanOutcome {
     /// The task judged: the scenario's, its Always parts with `safety_only`, or the parts still
     /// open from a later start (windows clipped to start there).
     pub task: Task,
+    /// The index in the scenario's task of each part of [`PlanOutcome::task`].
+    pub task_parts: Vec<usize>,
     /// The monitor's verdict on the certified plan's rollout; for `not_found`, on the last
     /// rollout judged (if any).
     pub verdict: Option<Verdict>,
@@ -344,6 +346,7 @@ pub fn plan_from(
     let mut outcome = PlanOutcome {
         status: PlanStatus::NotFound,
         task: task.clone(),
+        task_parts: kept.clone(),
         verdict: None,
         plan: None,
         reach_times: Vec::new(),
