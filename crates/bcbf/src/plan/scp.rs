@@ -34,6 +34,8 @@ const SLACK_WEIGHT: f64 = 1e3;
 /// each input's range, and the largest it grows back to.
 const TRUST_START: f64 = 0.25;
 const TRUST_MAX: f64 = 1.0;
+/// The states' trust region per unit of the inputs' (in the states' own units).
+const STATE_TRUST: f64 = 2.0;
 /// Below this radius the iterations stop.
 const TRUST_MIN: f64 = 1e-3;
 /// A plan counts as meeting its constraints when every checked `h_μ` is at least this fraction of
@@ -343,6 +345,24 @@ impl<'a> Scp<'a> {
                 let row = prog.new_non_negative();
                 row.terms.push((u, -1.0));
                 row.constant = upper;
+            }
+        }
+        // The nonlinear trust region on the states: |x_b − x̄_b| ≤ ρ · STATE_TRUST per component,
+        // which keeps the predicted trajectory where the linearization holds (an unstable plant
+        // amplifies small input changes along the horizon).
+        if rho.is_finite() && !self.plant.is_linear() {
+            for b in 1..=blocks {
+                let c = self.grid.block_last(b - 1);
+                for i in 0..n {
+                    let centre = self.lin.state(c, n)[i];
+                    let radius = rho * STATE_TRUST;
+                    let row = prog.new_non_negative();
+                    row.terms.push((self.var_x(b) + i, 1.0));
+                    row.constant = radius - centre;
+                    let row = prog.new_non_negative();
+                    row.terms.push((self.var_x(b) + i, -1.0));
+                    row.constant = radius + centre;
+                }
             }
         }
         // The task's rows.
