@@ -86,8 +86,9 @@ pub struct PlanOptions {
     pub max_iterations: usize,
     /// Most initializations (reach schedules × obstacle sides) tried. Default 12.
     pub max_initializations: usize,
-    /// Wall-time limit of the search (the certificate rollouts included); `None` for none.
-    /// Default 10 s.
+    /// Wall-time limit of the search (the certificate rollouts included); `None` for none. Default
+    /// `None`, so that the answer does not depend on the machine's load: the search is bounded by
+    /// [`PlanOptions::max_iterations`] and [`PlanOptions::max_initializations`].
     pub time_limit: Option<Duration>,
 }
 
@@ -100,7 +101,7 @@ impl Default for PlanOptions {
             reach_fractions: vec![0.9, 0.6, 0.3],
             max_iterations: 40,
             max_initializations: 12,
-            time_limit: Some(Duration::from_secs(10)),
+            time_limit: None,
         }
     }
 }
