@@ -18,7 +18,8 @@
 //! what they are, what they do, their backup policies),
 //! [`barrier`] (`h_G`), [`backup`] (MPC and braking backups), [`sensitivity`] (`S_k`), [`filter`]
 //! (the QP and the per-step controller), [`solver`] (the filter QP's and the MPC's solvers), [`fallback`] (what happens when a problem is infeasible),
-//! [`sim`] (the closed loop), [`monitor`] (independent verification), [`scenario`] (TOML files)
+//! [`sim`] (the closed loop), [`monitor`] (independent verification), [`plan`] (whole-horizon
+//! plans certified by the monitor), [`scenario`] (TOML files)
 //! and [`lang`] (the task language: parser, compiler and printer).
 //!
 //! ```
