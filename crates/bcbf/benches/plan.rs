@@ -19,7 +19,12 @@ fn scenario(name: &str) -> Scenario {
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("plan");
     group.sample_size(20);
-    for name in ["paper", "three_obstacles", "double_integrator_3d", "unicycle"] {
+    for name in [
+        "paper",
+        "three_obstacles",
+        "double_integrator_3d",
+        "unicycle",
+    ] {
         let s = scenario(name);
         for (label, options) in [
             ("task", PlanOptions::default()),
