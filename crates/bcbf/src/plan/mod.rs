@@ -80,7 +80,7 @@ pub struct PlanOptions {
     /// predicates' components (docs/plan.md). Default `[0.01, 0.03, 0.1]`.
     pub margins: Vec<f64>,
     /// Where in each Eventually window the reach checkpoint is placed, as fractions of the window
-    /// `a + f (b − a)`, tried in turn. Default `[0.9, 0.6, 0.3]`.
+    /// `a + f (b − a)`, tried in turn. Default `[0.6, 0.9, 0.3]`.
     pub reach_fractions: Vec<f64>,
     /// Convex solves per initialization and margin. Default 40.
     pub max_iterations: usize,
@@ -98,7 +98,7 @@ impl Default for PlanOptions {
             safety_only: false,
             node_dt: 0.1,
             margins: vec![0.01, 0.03, 0.1],
-            reach_fractions: vec![0.9, 0.6, 0.3],
+            reach_fractions: vec![0.6, 0.9, 0.3],
             max_iterations: 40,
             max_initializations: 12,
             time_limit: None,
