@@ -210,3 +210,38 @@ fn replanning_from_a_later_start() {
     };
     assert!(plan_from(&s, &off, &PlanOptions::default(), None).is_err());
 }
+
+/// A campaign's cost: the paper task from 200 start states on a grid near the origin (positions in
+/// [−1, 1]², velocities in [−2, 2]², at rest among them), planned for the task and for its Always
+/// part; prints the statuses and the total time (`cargo test --release -p bcbf --test plan
+/// campaign -- --ignored --nocapture`; BENCHMARKS.md).
+#[test]
+#[ignore]
+fn campaign() {
+    let started = std::time::Instant::now();
+    let (mut certified, mut not_found, mut infeasible, mut safety) = (0, 0, 0, 0);
+    let mut slowest = 0.0_f64;
+    let mut k = 0u64;
+    for i in 0..200u64 {
+        // A fixed low-discrepancy sequence: the same starts on every run.
+        let frac = |d: u64| ((i + 1) as f64 * [0.754877666, 0.569840291, 0.430159709, 0.245122334][d as usize]).fract();
+        let x = [2.0 * frac(0) - 1.0, 2.0 * frac(1) - 1.0, 4.0 * frac(2) - 2.0, 4.0 * frac(3) - 2.0];
+        let mut s = scenario("paper", &[]);
+        s.initial_state = x.to_vec();
+        let o = plan(&s, &PlanOptions::default()).unwrap();
+        slowest = slowest.max(o.stats.elapsed.as_secs_f64());
+        match o.status {
+            PlanStatus::Certified => certified += 1,
+            PlanStatus::NotFound => not_found += 1,
+            PlanStatus::Infeasible => infeasible += 1,
+        }
+        let o = plan(&s, &PlanOptions::default().with_safety_only(true)).unwrap();
+        safety += usize::from(o.status == PlanStatus::Certified);
+        k += 1;
+    }
+    println!(
+        "{k} starts: {certified} certified, {not_found} not found, {infeasible} infeasible; safety-only certified {safety}; {:.2} s in all, slowest plan {:.3} s",
+        started.elapsed().as_secs_f64(),
+        slowest
+    );
+}
