@@ -141,21 +141,25 @@ fn a_start_inside_an_obstacle_is_infeasible() {
     }
 }
 
-/// Start states from which the filter misses a target (`bcbf run --set initial.state=…` on
-/// 2026-12-17: the first target missed or entered too late) are feasible: the planner certifies
-/// them.
+/// Start states from which the filter misses a target (`bcbf run SCENARIO --set
+/// initial.state=…` on 2026-12-17: a target missed or entered too late) are feasible: the planner
+/// certifies them.
 #[test]
 fn starts_the_filter_misses_are_certified() {
-    for state in [
-        "[0, 1, 0, 0]",
-        "[0, 0, 0, 2]",
-        "[0, 0, -2, 0]",
-        "[2, 0, 2, 0]",
-        "[1, 0, 3, 0]",
+    for (name, state) in [
+        ("paper", "[0, 1, 0, 0]"),
+        ("paper", "[0, 0, 0, 2]"),
+        ("paper", "[0, 0, -2, 0]"),
+        ("paper", "[2, 0, 2, 0]"),
+        ("paper", "[1, 0, 3, 0]"),
+        ("paper", "[0, 0, 0, -4]"),
+        ("three_obstacles", "[0, 0, -2, -2]"),
+        ("unicycle", "[0, 0, 3.1]"),
+        ("unicycle", "[1, -1, 0]"),
     ] {
-        let s = scenario("paper", &[&format!("initial.state={state}")]);
+        let s = scenario(name, &[&format!("initial.state={state}")]);
         let o = plan(&s, &PlanOptions::default()).unwrap();
-        assert_eq!(o.status, PlanStatus::Certified, "{state}");
+        assert_eq!(o.status, PlanStatus::Certified, "{name} {state}");
         let (times, states) = rollout(&s, &s.initial_state, 0.0, o.plan.as_ref().unwrap());
         assert!(
             monitor::evaluate(&s.task, &times, &states)
@@ -224,8 +228,16 @@ fn campaign() {
     let mut k = 0u64;
     for i in 0..200u64 {
         // A fixed low-discrepancy sequence: the same starts on every run.
-        let frac = |d: u64| ((i + 1) as f64 * [0.754877666, 0.569840291, 0.430159709, 0.245122334][d as usize]).fract();
-        let x = [2.0 * frac(0) - 1.0, 2.0 * frac(1) - 1.0, 4.0 * frac(2) - 2.0, 4.0 * frac(3) - 2.0];
+        let frac = |d: u64| {
+            ((i + 1) as f64 * [0.754877666, 0.569840291, 0.430159709, 0.245122334][d as usize])
+                .fract()
+        };
+        let x = [
+            2.0 * frac(0) - 1.0,
+            2.0 * frac(1) - 1.0,
+            4.0 * frac(2) - 2.0,
+            4.0 * frac(3) - 2.0,
+        ];
         let mut s = scenario("paper", &[]);
         s.initial_state = x.to_vec();
         let o = plan(&s, &PlanOptions::default()).unwrap();
