@@ -107,7 +107,21 @@ fn a_target_out_of_reach_is_infeasible_with_the_bound() {
     // |p_i(t)| ≤ ½ · 0.5 · 3² = 2.25 by t = 3: (2, 4) is 1.75 from that box, beyond radius 1.
     assert!(proof.message.contains("1.7500"), "{proof}");
     assert_eq!(o.stats.solves, 0);
-    // At bounds 1.0 the box reaches |p_i| ≤ 4.5: no proof, and the plan is certified.
+    // The unicycle's speed bound: |p(t)| ≤ 0.5 t ≤ 1.5 by t = 3, and the dynamic unicycle's
+    // |p(t)| ≤ ½ · 0.3 t² ≤ 1.35: target 1 at (2, 4) is out of reach for both.
+    for (name, set) in [
+        ("unicycle", ["input.lower=[-0.5,-3]", "input.upper=[0.5,3]"]),
+        (
+            "dynamic_unicycle",
+            ["input.lower=[-0.3,-3]", "input.upper=[0.3,3]"],
+        ),
+    ] {
+        let o = plan(&scenario(name, &set), &PlanOptions::default()).unwrap();
+        assert_eq!(o.status, PlanStatus::Infeasible, "{name}");
+        let proof = o.infeasibility.as_ref().unwrap();
+        assert_eq!((proof.part, proof.kind), (1, "reachability"), "{name}");
+    }
+    // At bounds 1.0 the box reaches |p_i| ≤ 4.5, which meets target 1: no proof.
     let s = scenario("paper", &["input.lower=[-1,-1]", "input.upper=[1,1]"]);
     let o = plan(&s, &PlanOptions::default()).unwrap();
     assert_ne!(o.status, PlanStatus::Infeasible);
