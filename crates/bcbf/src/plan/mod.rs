@@ -384,7 +384,7 @@ pub fn plan_from(
         &start.state,
         &scenario.bounds,
         parts,
-        scenario.settings.solver.conic_settings(),
+        &scenario.settings.solver,
     );
     let guess = initial_guess(plant, &grid, &start.state, &scenario.bounds, warm);
     let search = Search {

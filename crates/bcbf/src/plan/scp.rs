@@ -97,7 +97,7 @@ impl<'a> Scp<'a> {
         x0: &'a [f64],
         bounds: &'a InputBounds,
         parts: Vec<PlanPart<'a>>,
-        conic: DefaultSettings<f64>,
+        solver: &crate::settings::SolverSettings,
     ) -> Self {
         let expression = parts.iter().any(|p| {
             p.formula
@@ -105,8 +105,10 @@ impl<'a> Scp<'a> {
                 .iter()
                 .any(|mu| matches!(mu.shape(), Shape::Expression { .. }))
         });
+        // The scenario's conic solver and tolerances (`[controller.solver]`).
         let mut program = ConicProgram::default();
-        program.set_warm_start(true);
+        program.configure(solver);
+        let conic = solver.conic_settings();
         Scp {
             plant,
             grid,
