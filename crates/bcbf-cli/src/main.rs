@@ -116,6 +116,11 @@ enum Command {
         /// No progress and no summary lines.
         #[arg(long)]
         quiet: bool,
+        /// Ask the planner (bcbf plan) of every run whether its task, and its Always parts
+        /// alone, have a certified plan: the `plan` and `safety_plan` columns, and the rates
+        /// among certified runs in summary.json.
+        #[arg(long)]
+        certify: bool,
     },
     /// Search an input trajectory for the whole task from the initial state, within the input
     /// bounds and ignoring the reference, and certify it with the monitor (docs/plan.md). Exit 0
@@ -229,6 +234,7 @@ fn main() -> ExitCode {
             out,
             keep_trajectories,
             quiet,
+            certify,
         } => {
             let result = match action {
                 Some(SweepAction::Merge { dirs, out, quiet }) => sweep::merge(&dirs, &out, quiet),
@@ -254,6 +260,7 @@ fn main() -> ExitCode {
                         out,
                         keep_trajectories,
                         quiet,
+                        certify,
                     }),
                     None => Err(anyhow::anyhow!("sweep needs a sweep file: bcbf sweep FILE")),
                 },

@@ -70,6 +70,8 @@ pub struct SweepOptions {
     pub keep_trajectories: bool,
     /// `--quiet`: no progress.
     pub quiet: bool,
+    /// `--certify`: the planner's `plan` and `safety_plan` columns.
+    pub certify: bool,
 }
 
 /// A loaded sweep with what identifies it.
@@ -133,10 +135,14 @@ fn load(path: &Path, runs: Option<usize>, seed: Option<u64>) -> Result<Loaded> {
 }
 
 /// The columns of `runs.csv` for a sweep whose task has parts of kinds `ops`.
-fn header(sweep: &Sweep) -> Vec<String> {
+fn header(sweep: &Sweep, certify: bool) -> Vec<String> {
     let mut h = vec!["run".to_string(), "seed".to_string()];
     h.extend(sweep.value_columns());
-    h.extend(["status", "robustness"].map(String::from));
+    h.push("status".to_string());
+    if certify {
+        h.extend(["plan", "safety_plan"].map(String::from));
+    }
+    h.push("robustness".to_string());
     for (k, op) in sweep.part_ops().iter().enumerate() {
         let k = k + 1;
         h.push(format!("part{k}_robustness"));
@@ -185,12 +191,16 @@ fn value_cells(v: &toml::Value, width: Option<usize>) -> Vec<String> {
 }
 
 /// One run's `runs.csv` record.
-fn record(sweep: &Sweep, row: &RunRow) -> Vec<String> {
+fn record(sweep: &Sweep, row: &RunRow, certify: bool) -> Vec<String> {
     let mut r = vec![row.run.to_string(), row.seed.to_string()];
     for ((_, d), (_, v)) in sweep.vary.iter().zip(&row.values) {
         r.extend(value_cells(v, d.width()));
     }
     r.push(row.status.name().to_string());
+    if certify {
+        r.push(row.plan.clone().unwrap_or_default());
+        r.push(row.safety_plan.clone().unwrap_or_default());
+    }
     r.push(num(row.robustness));
     for k in 0..sweep.part_ops().len() {
         match row.parts.get(k) {
@@ -227,6 +237,20 @@ struct Tally {
     /// The worst runs by robustness (violated and error runs first).
     worst: Vec<(usize, RunStatus, f64)>,
     first_invalid: Option<(usize, String)>,
+    /// With `--certify`: runs whose task has a certified plan, and how many of them the filter
+    /// satisfied; runs whose Always parts have one, and how many of them violated an Always part.
+    certified: Option<CertifiedCounts>,
+}
+
+/// The `--certify` counts of a sweep.
+#[derive(Default, Clone, Copy)]
+struct CertifiedCounts {
+    plan: [usize; 3],
+    safety_plan: [usize; 3],
+    certified: usize,
+    satisfied_among_certified: usize,
+    safety_certified: usize,
+    always_violated_among_safety_certified: usize,
 }
 
 impl Tally {
@@ -257,6 +281,35 @@ impl Tally {
             .and_then(RunStatus::from_name)
             .with_context(|| format!("run {run}: no valid status"))?;
         let robustness = parse(get("robustness"));
+        if col("plan").is_some() {
+            let c = self.certified.get_or_insert_with(CertifiedCounts::default);
+            let index = |s: Option<&str>| match s {
+                Some("certified") => Some(0),
+                Some("not_found") => Some(1),
+                Some("infeasible") => Some(2),
+                _ => None,
+            };
+            let (plan, safety) = (get("plan"), get("safety_plan"));
+            if let Some(i) = index(plan) {
+                c.plan[i] += 1;
+            }
+            if let Some(i) = index(safety) {
+                c.safety_plan[i] += 1;
+            }
+            let judged = matches!(status, RunStatus::Satisfied | RunStatus::Violated);
+            if plan == Some("certified") && judged {
+                c.certified += 1;
+                c.satisfied_among_certified += usize::from(status == RunStatus::Satisfied);
+            }
+            if safety == Some("certified") && judged {
+                c.safety_certified += 1;
+                let always_violated = (0..self.part_failed.len()).any(|k| {
+                    col(&format!("part{}_min_h", k + 1)).is_some()
+                        && parse(get(&format!("part{}_robustness", k + 1))) < 0.0
+                });
+                c.always_violated_among_safety_certified += usize::from(always_violated);
+            }
+        }
         self.runs += 1;
         self.by_status[status as usize] += 1;
         if status == RunStatus::Invalid && self.first_invalid.is_none() {
@@ -397,6 +450,17 @@ fn summary_json(
             "replay": format!("bcbf sweep replay {} {run}", out.display()),
         })).collect::<Vec<_>>(),
         "first_invalid": tally.first_invalid.as_ref().map(|(run, m)| json!({"run": run, "message": m})),
+        "certified": tally.certified.map(|c| {
+            let rate = |k: usize, n: usize| {
+                json!({ "runs": n, "count": k, "rate": (n > 0).then(|| k as f64 / n as f64), "wilson95": wilson(k, n).map(|(a, b)| vec![a, b]) })
+            };
+            json!({
+                "plan": { "certified": c.plan[0], "not_found": c.plan[1], "infeasible": c.plan[2] },
+                "safety_plan": { "certified": c.safety_plan[0], "not_found": c.safety_plan[1], "infeasible": c.safety_plan[2] },
+                "satisfied_among_certified": rate(c.satisfied_among_certified, c.certified),
+                "always_violated_among_safety_certified": rate(c.always_violated_among_safety_certified, c.safety_certified),
+            })
+        }),
     })
 }
 
@@ -498,15 +562,15 @@ impl bcbf::sim::RunSink for TrajectorySink {
 }
 
 /// Runs `run`, writing its trajectory into `dir`.
-fn keep_run(sweep: &Sweep, run: usize, dir: &Path) -> RunRow {
+fn keep_run(sweep: &Sweep, run: usize, dir: &Path, certify: bool) -> RunRow {
     let Ok(scenario) = sweep.scenario(run) else {
-        return sweep.run(run);
+        return sweep.run_with(run, None, certify);
     };
     let path = dir.join(format!("run-{run}.csv"));
     let writer = match csv::Writer::from_path(&path) {
         Ok(w) => w,
         Err(e) => {
-            let mut row = sweep.run(run);
+            let mut row = sweep.run_with(run, None, certify);
             row.message = format!("{} (cannot write {}: {e})", row.message, path.display());
             return row;
         }
@@ -522,7 +586,7 @@ fn keep_run(sweep: &Sweep, run: usize, dir: &Path) -> RunRow {
         error: None,
     };
     let _ = sink.writer.write_record(&head);
-    let mut row = sweep.run_into(run, &mut sink);
+    let mut row = sweep.run_with(run, Some(&mut sink), certify);
     let mut last: Vec<String> = std::iter::once(sink.last.0)
         .chain(sink.last.1.iter().copied())
         .map(|v| v.to_string())
@@ -561,7 +625,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<bool> {
     let runs_path = opts.out.join("runs.csv");
     let mut csv_out = csv::Writer::from_path(&runs_path)
         .with_context(|| format!("cannot write {}", runs_path.display()))?;
-    let head = header(&sweep);
+    let head = header(&sweep, opts.certify);
     csv_out.write_record(&head)?;
     csv_out.flush()?;
     let parts: Vec<(Temporal, (f64, f64))> = base_parts(&sweep)?;
@@ -573,6 +637,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<bool> {
         .context("starting the worker threads")?;
     let worker_sweep = Arc::clone(&sweep);
     let keep = opts.keep_trajectories.then(|| traj_dir.clone());
+    let certify = opts.certify;
     let work = std::thread::spawn(move || {
         use rayon::prelude::*;
         pool.install(|| {
@@ -581,8 +646,8 @@ pub fn sweep(opts: &SweepOptions) -> Result<bool> {
                     return;
                 }
                 let row = match &keep {
-                    Some(dir) => keep_run(&worker_sweep, run, dir),
-                    None => worker_sweep.run(run),
+                    Some(dir) => keep_run(&worker_sweep, run, dir, certify),
+                    None => worker_sweep.run_with(run, None, certify),
                 };
                 let _ = tx.send(row);
             });
@@ -590,7 +655,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<bool> {
     });
     let mut progress = Progress::new(total.div_ceil(opts.shard.count), opts.quiet);
     for row in rx {
-        let rec = record(&sweep, &row);
+        let rec = record(&sweep, &row, opts.certify);
         csv_out.write_record(&rec)?;
         csv_out.flush()?;
         for us in &row.step_us {
@@ -684,8 +749,32 @@ fn finish(
     Ok(())
 }
 
-/// `runs 1000: satisfied 912 (91.2 %, 95 % CI 89.3–92.8 %), violated 88, invalid 0, error 0`.
+/// `runs 1000: satisfied 912 (91.2 %, 95 % CI 89.3–92.8 %), violated 88, invalid 0, error 0`,
+/// and with `--certify` the rates among certified runs.
 fn summary_line(s: &Value) -> String {
+    let mut line = summary_counts(s);
+    let c = &s["certified"];
+    if !c.is_null() {
+        let part = |v: &Value, what: &str| format!("{what} {} of {}", v["count"], v["runs"]);
+        line += &format!(
+            "\ncertified plans {} (not found {}, infeasible {}); {}; {}",
+            c["plan"]["certified"],
+            c["plan"]["not_found"],
+            c["plan"]["infeasible"],
+            part(
+                &c["satisfied_among_certified"],
+                "satisfied among certified:"
+            ),
+            part(
+                &c["always_violated_among_safety_certified"],
+                "Always violated among safety-certified:"
+            ),
+        );
+    }
+    line
+}
+
+fn summary_counts(s: &Value) -> String {
     let pct = |v: &Value| {
         v.as_f64()
             .map_or("–".to_string(), |x| format!("{:.1}", 100.0 * x))

@@ -362,3 +362,59 @@ fn ctrl_c_stops_cleanly_and_keeps_the_finished_rows() {
         .iter()
         .any(|c| c == "status=satisfied" || c == "status=violated")));
 }
+
+#[test]
+fn certify_adds_the_planner_columns_and_the_rates_among_certified_runs() {
+    let dir = temp_dir("certify");
+    let sweep = small_sweep(&dir);
+    let out = dir.join("out");
+    let o = bcbf(&[
+        "sweep",
+        sweep.to_str().unwrap(),
+        "--runs",
+        "2",
+        "--certify",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let all = rows(&out);
+    let cell = |r: &Vec<String>, k: &str| {
+        r.iter()
+            .find_map(|c| c.strip_prefix(&format!("{k}=")).map(String::from))
+            .unwrap()
+    };
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let c = &summary["certified"];
+    let judged = |r: &&Vec<String>| matches!(cell(r, "status").as_str(), "satisfied" | "violated");
+    let certified: Vec<&Vec<String>> = all
+        .values()
+        .filter(|r| cell(r, "plan") == "certified")
+        .filter(judged)
+        .collect();
+    assert_eq!(c["satisfied_among_certified"]["runs"], certified.len());
+    assert_eq!(
+        c["satisfied_among_certified"]["count"],
+        certified
+            .iter()
+            .filter(|r| cell(r, "status") == "satisfied")
+            .count()
+    );
+    for r in all.values() {
+        let status = cell(r, "status");
+        let plan = cell(r, "plan");
+        if status == "invalid" {
+            assert_eq!(plan, "", "an invalid run is not planned");
+        } else {
+            assert!(
+                ["certified", "not_found", "infeasible"].contains(&plan.as_str()),
+                "{plan}"
+            );
+            assert!(!cell(r, "safety_plan").is_empty());
+        }
+    }
+    // These starts are near the paper's: each judged run's task has a certified plan.
+    assert!(!certified.is_empty());
+}

@@ -311,6 +311,31 @@ pub fn html(page: &SweepPage<'_>, figures: &[(String, String, String)]) -> Strin
         cell(&rate["wilson95"][0]),
         cell(&rate["wilson95"][1])
     );
+    let c = &s["certified"];
+    if !c.is_null() {
+        rows += &format!(
+            "<tr><th>certified plans (bcbf plan)</th><td data-key=\"certified\">{} (not found {}, infeasible {})</td></tr>\n",
+            cell(&c["plan"]["certified"]),
+            cell(&c["plan"]["not_found"]),
+            cell(&c["plan"]["infeasible"])
+        );
+        for (key, what) in [
+            ("satisfied_among_certified", "satisfied among certified"),
+            (
+                "always_violated_among_safety_certified",
+                "Always violated among safety-certified",
+            ),
+        ] {
+            let v = &c[key];
+            rows += &format!(
+                "<tr><th>{what}</th><td data-key=\"{key}\">{} of {} (95 % Wilson interval {} – {})</td></tr>\n",
+                cell(&v["count"]),
+                cell(&v["runs"]),
+                cell(&v["wilson95"][0]),
+                cell(&v["wilson95"][1])
+            );
+        }
+    }
     rows += &format!(
         "<tr><th>step time (µs)</th><td>median {}, p99 {}, max {}</td></tr>\n",
         cell(&s["step_us"]["median"]),

@@ -266,12 +266,20 @@ impl Sweep {
 
     /// Runs run `run` and judges it with the monitor.
     pub fn run(&self, run: usize) -> RunRow {
-        run::run_one(self, run, None)
+        run::run_one(self, run, None, false)
     }
 
-    /// [`Sweep::run`], handing the run to `sink` as it goes (to keep its trajectory).
-    pub fn run_into(&self, run: usize, sink: &mut dyn crate::sim::RunSink) -> RunRow {
-        run::run_one(self, run, Some(sink))
+    /// [`Sweep::run`], handing the run to `sink` as it goes (to keep its trajectory), and with
+    /// `certify` asking the planner ([`crate::plan`]) whether the run's task, and its Always
+    /// parts alone, have a certified plan from the run's start ([`RunRow::plan`],
+    /// [`RunRow::safety_plan`]).
+    pub fn run_with(
+        &self,
+        run: usize,
+        sink: Option<&mut dyn crate::sim::RunSink>,
+        certify: bool,
+    ) -> RunRow {
+        run::run_one(self, run, sink, certify)
     }
 
     /// The names of the drawn value columns: one per scalar key, `KEY.i` per vector element.

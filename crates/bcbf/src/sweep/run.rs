@@ -80,6 +80,11 @@ pub struct RunRow {
     pub step_us_max: f64,
     /// Every control step's time (µs), for the sweep's percentiles; not written to `runs.csv`.
     pub step_us: Vec<f32>,
+    /// With `--certify`: the planner's answer for the whole task (`certified`, `not_found`,
+    /// `infeasible`, or `error` with the planner's message).
+    pub plan: Option<String>,
+    /// With `--certify`: the planner's answer for the Always parts alone.
+    pub safety_plan: Option<String>,
 }
 
 impl RunRow {
@@ -97,6 +102,8 @@ impl RunRow {
             step_us_median: f64::NAN,
             step_us_max: f64::NAN,
             step_us: Vec::new(),
+            plan: None,
+            safety_plan: None,
         }
     }
 }
@@ -134,7 +141,22 @@ impl RunSink for Judge<'_> {
     }
 }
 
-pub(super) fn run_one(sweep: &Sweep, run: usize, sink: Option<&mut dyn RunSink>) -> RunRow {
+/// The planner's answer for a run's scenario (the nominal model: the plan ignores the sweep's
+/// disturbance, noise and plant mismatch).
+fn certify(scenario: &crate::scenario::Scenario, safety_only: bool) -> String {
+    let options = crate::plan::PlanOptions::default().with_safety_only(safety_only);
+    match crate::plan::plan(scenario, &options) {
+        Ok(outcome) => outcome.status.name().to_string(),
+        Err(_) => "error".to_string(),
+    }
+}
+
+pub(super) fn run_one(
+    sweep: &Sweep,
+    run: usize,
+    sink: Option<&mut dyn RunSink>,
+    certified: bool,
+) -> RunRow {
     let (values, seed) = sweep.draw(run);
     let mut row = RunRow::new(run, seed, values);
     let scenario = match sweep.scenario(run) {
@@ -151,6 +173,15 @@ pub(super) fn run_one(sweep: &Sweep, run: usize, sink: Option<&mut dyn RunSink>)
             return row;
         }
     };
+    if certified {
+        row.plan = Some(certify(&scenario, false));
+        row.safety_plan = Some(if scenario.task.always_indices().next().is_some() {
+            certify(&scenario, true)
+        } else {
+            // No Always part: every trajectory keeps them all.
+            crate::plan::PlanStatus::Certified.name().to_string()
+        });
+    }
     let mut judge = Judge {
         monitor: OnlineMonitor::new(&scenario.task),
         monitor_error: None,
