@@ -321,7 +321,7 @@ fn ctrl_c_stops_cleanly_and_keeps_the_finished_rows() {
     )
     .unwrap();
     let out = dir.join("out");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_bcbf"))
+    let child = Command::new(env!("CARGO_BIN_EXE_bcbf"))
         .args([
             "sweep",
             sweep.to_str().unwrap(),
