@@ -396,7 +396,10 @@ impl StartUp {
 /// What a fallback event does, in a few words (docs/method.md, "Fallbacks", has the whole story).
 fn what_it_does(event: &str) -> &'static str {
     match event {
-        "qp_infeasible" => "filter QP infeasible: the backup's first input applied",
+        "qp_infeasible" => "filter QP infeasible: solved again by priority (below), or the backup's first input (paper construction)",
+        "reach_relaxed" => "Always rows kept, reach rows relaxed with the least violation",
+        "safety_reduced" => "one backup's Always rows kept, reach rows relaxed",
+        "brake_input" => "no Always rows could be kept: the braking input applied",
         "backup_infeasible" => "no new plan: the previous one kept, shifted",
         "backup_recovery" => "no plan reaches the target: a recovery plan steers back",
         "backup_start_infeasible" => "no plan keeps the Always set: the braking backup guards it",

@@ -44,6 +44,7 @@ pub struct AlwaysSet {
     parts: Vec<AlwaysPart>,
     kappa: f64,
     gamma: f64,
+    margin: f64,
     scratch: Vec<f64>,
 }
 
@@ -68,8 +69,22 @@ impl AlwaysSet {
             parts,
             kappa,
             gamma,
+            margin: 0.0,
             scratch: vec![0.0; n],
         }
+    }
+
+    /// The same set with every value lowered by `margin ≥ 0` (`controller.always_margin`): the
+    /// backups and the filter then keep `h_G ≥ margin` at their nodes, which covers the chords
+    /// of the closed-loop trajectory between nodes and control instants.
+    pub fn with_margin(mut self, margin: f64) -> Self {
+        self.margin = margin;
+        self
+    }
+
+    /// The margin of [`AlwaysSet::with_margin`].
+    pub fn margin(&self) -> f64 {
+        self.margin
     }
 
     /// The Always parts.
@@ -130,7 +145,7 @@ impl AlwaysSet {
                 acc.push(h, scratch, grad);
             }
         }
-        (acc.count() > 0).then(|| acc.finish(grad))
+        (acc.count() > 0).then(|| acc.finish(grad) - self.margin)
     }
 
     /// Indices (into [`AlwaysSet::parts`]) of the parts whose window meets `[t0, t1]`, into `out`.

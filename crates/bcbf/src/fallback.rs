@@ -3,7 +3,10 @@
 //!
 //! | event | what happens |
 //! |---|---|
-//! | `qp_infeasible` | the filter QP is infeasible or its solver fails: apply the first input `π_0` of the most urgent backup (the active Eventually part with the earliest deadline, else the braking backup), clamped to `U` |
+//! | `qp_infeasible` | the filter QP is infeasible or its solver fails. The task-level construction (the default) then solves it again by priority, and counts which level held (the three rows below); the paper's construction (`controller.construction = "paper"`) applies the first input `π_0` of the most urgent backup (the active Eventually part with the earliest deadline, else the braking backup), clamped to `U` |
+//! | `reach_relaxed` | after `qp_infeasible`: every Always row (21b) kept hard, the Eventually rows (21a) relaxed with the least violation (a quadratic penalty far above the reference's weight), the reference given up first |
+//! | `safety_reduced` | after `qp_infeasible`, when even the Always rows of all backups together conflict: the Always rows of one backup kept hard (the running Eventually backups' by deadline, then the braking backup's), the Eventually rows relaxed as above |
+//! | `brake_input` | after `qp_infeasible`, when no backup's Always rows can be kept: the braking policy's input, the last safety net |
 //! | `backup_infeasible` | an MPC backup's convex subproblem is infeasible: keep its previous plan shifted by one step |
 //! | `backup_recovery` | no plan of an MPC backup reaches its target and there is no previous plan to keep (typically from the backup's first step): a recovery plan that keeps the Always constraints and minimizes the terminal violation is used; its row (21a) has `h < 0` and drives the state back towards the set the backup certifies |
 //! | `backup_start_infeasible` | not even a recovery plan exists: the part gets no rows this step; the braking backup protects the Always set if no other Eventually backup has a plan |
@@ -25,11 +28,17 @@ pub struct FallbackCounts {
     pub scp_not_converged: usize,
     /// Violated row without input authority dropped.
     pub uncontrollable_row: usize,
+    /// After `qp_infeasible`: solved with the Always rows hard and the Eventually rows relaxed.
+    pub reach_relaxed: usize,
+    /// After `qp_infeasible`: solved with one backup's Always rows hard, the Eventually rows relaxed.
+    pub safety_reduced: usize,
+    /// After `qp_infeasible`: no backup's Always rows could be kept; the braking input applied.
+    pub brake_input: usize,
 }
 
 impl FallbackCounts {
     /// `(name, count)` pairs in a fixed order.
-    pub fn entries(&self) -> [(&'static str, usize); 6] {
+    pub fn entries(&self) -> [(&'static str, usize); 9] {
         [
             ("qp_infeasible", self.qp_infeasible),
             ("backup_infeasible", self.backup_infeasible),
@@ -37,6 +46,9 @@ impl FallbackCounts {
             ("backup_start_infeasible", self.backup_start_infeasible),
             ("scp_not_converged", self.scp_not_converged),
             ("uncontrollable_row", self.uncontrollable_row),
+            ("reach_relaxed", self.reach_relaxed),
+            ("safety_reduced", self.safety_reduced),
+            ("brake_input", self.brake_input),
         ]
     }
 
@@ -53,5 +65,8 @@ impl FallbackCounts {
         self.backup_start_infeasible += other.backup_start_infeasible;
         self.scp_not_converged += other.scp_not_converged;
         self.uncontrollable_row += other.uncontrollable_row;
+        self.reach_relaxed += other.reach_relaxed;
+        self.safety_reduced += other.safety_reduced;
+        self.brake_input += other.brake_input;
     }
 }

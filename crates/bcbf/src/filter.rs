@@ -20,7 +20,9 @@ use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
 use crate::fallback::FallbackCounts;
 use crate::messages::number;
-use crate::settings::{AlwaysRows, InputBounds, Settings, SettingsError, SolverSettings};
+use crate::settings::{
+    AlwaysRows, Construction, InputBounds, Settings, SettingsError, SolverSettings,
+};
 use crate::solver::{ActiveSetQp, DenseQpStatus, QpSolver, SolveObserver};
 use crate::spec::{Task, Temporal};
 use clarabel::algebra::CscMatrix;
@@ -30,6 +32,19 @@ use std::time::{Duration, Instant};
 
 /// Rows whose input coefficients have a norm below this have no input authority.
 const AUTHORITY_EPS: f64 = 1e-10;
+
+/// Weight of the squared violation of the Eventually row with the earliest deadline in the relaxed
+/// filter QP, against the reference's weight `Q` (the rows are scaled to unit norm first): the
+/// reference gives way first. Each later deadline's weight is [`RELAXED_RATIO`] times smaller, so
+/// the rows give way in the order of their deadlines, the latest first.
+const RELAXED_WEIGHT: f64 = 1e8;
+
+/// The ratio between the violation weights of successive deadlines in the relaxed filter QP.
+const RELAXED_RATIO: f64 = 1e-2;
+
+/// Upper bound on an Eventually row's violation in the relaxed filter QP (never active: it keeps
+/// the box of the dense solver finite).
+const MAX_VIOLATION: f64 = 1e9;
 
 /// Where a filter row comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -79,6 +94,24 @@ pub struct FilterQp {
     /// Clarabel's settings, when it solves the QP.
     clarabel: DefaultSettings<f64>,
     dense: ActiveSetQp,
+    relaxed: Relaxed,
+}
+
+/// The relaxed filter QP of the prioritised fallback: variables `z = (u, σ)`, one violation `σᵢ ≥ 0`
+/// per Eventually row, `minimize (u − u_ref)ᵀ Q (u − u_ref) + Σ Wᵢ σᵢ²` (`Wᵢ` falling with the
+/// deadline's rank) subject to the kept Always
+/// rows hard and `âᵢ · u + σᵢ ≥ b̂ᵢ` (each Eventually row scaled to unit norm), `u ∈ U`. Built once
+/// for a number of Eventually rows; solves allocate nothing after the first.
+#[derive(Debug, Clone)]
+struct Relaxed {
+    /// The violation variable of each Eventually part, by task index (its rank by deadline).
+    slot_of: Vec<Option<usize>>,
+    qp: Option<ActiveSetQp>,
+    z_ref: Vec<f64>,
+    z: Vec<f64>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    row: Vec<f64>,
 }
 
 impl FilterQp {
@@ -97,6 +130,104 @@ impl FilterQp {
             solver: QpSolver::default(),
             clarabel: SolverSettings::default().qp_settings(),
             dense,
+            relaxed: Relaxed {
+                slot_of: Vec::new(),
+                qp: None,
+                z_ref: Vec::new(),
+                z: Vec::new(),
+                lower: Vec::new(),
+                upper: Vec::new(),
+                row: Vec::new(),
+            },
+        }
+    }
+
+    /// Prepares the relaxed QP of [`FilterQp::solve_relaxed`] for the Eventually parts `parts`,
+    /// given as `(task index, deadline)`: each part's violation is weighted by its deadline's rank.
+    pub fn set_relaxation_parts(&mut self, parts: &[(usize, f64)]) {
+        let (m, dim) = (self.m, self.m + parts.len());
+        let mut order: Vec<(usize, f64)> = parts.to_vec();
+        order.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let len = parts.iter().map(|p| p.0 + 1).max().unwrap_or(0);
+        let mut slot_of = vec![None; len];
+        for (rank, &(part, _)) in order.iter().enumerate() {
+            slot_of[part] = Some(rank);
+        }
+        let mut weight = vec![0.0; dim * dim];
+        for i in 0..m {
+            for j in 0..m {
+                weight[i * dim + j] = self.q[(i, j)];
+            }
+        }
+        for rank in 0..parts.len() {
+            let i = m + rank;
+            weight[i * dim + i] = RELAXED_WEIGHT * RELAXED_RATIO.powi(rank as i32);
+        }
+        self.relaxed = Relaxed {
+            slot_of,
+            qp: ActiveSetQp::new(dim, &weight),
+            z_ref: vec![0.0; dim],
+            z: vec![0.0; dim],
+            lower: vec![0.0; dim],
+            upper: vec![MAX_VIOLATION; dim],
+            row: vec![0.0; dim],
+        };
+    }
+
+    /// The prioritised fallback's QP: the Always rows for which `keep` holds are hard, the
+    /// Eventually rows are relaxed with the least violation (each scaled to unit norm, its squared
+    /// violation weighted far above the reference), other rows are left out; `u ∈ U`. Writes the
+    /// minimizer into `u` when solved. Always solved by the dense solver, whatever
+    /// [`FilterQp::solver`] says.
+    pub fn solve_relaxed(
+        &mut self,
+        u_ref: &[f64],
+        bounds: &InputBounds,
+        u: &mut [f64],
+        keep: impl Fn(RowKind) -> bool,
+    ) -> QpStatus {
+        let m = self.m;
+        let r = &mut self.relaxed;
+        let Some(qp) = r.qp.as_mut() else {
+            return QpStatus::SolverFailure;
+        };
+        qp.clear();
+        let mut feasible = true;
+        for ((a, &b), &kind) in self.a.chunks_exact(m).zip(&self.b).zip(&self.kinds) {
+            r.row.fill(0.0);
+            match kind {
+                RowKind::Eventually(part) => {
+                    let Some(slot) = r.slot_of.get(part).copied().flatten() else {
+                        continue;
+                    };
+                    let norm = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    for (z, v) in r.row.iter_mut().zip(a) {
+                        *z = v / norm;
+                    }
+                    r.row[m + slot] = 1.0;
+                    feasible &= qp.add_row(&r.row, b / norm);
+                }
+                RowKind::Always { .. } if keep(kind) => {
+                    r.row[..m].copy_from_slice(a);
+                    feasible &= qp.add_row(&r.row, b);
+                }
+                _ => {}
+            }
+        }
+        r.lower[..m].copy_from_slice(&bounds.lower);
+        r.upper[..m].copy_from_slice(&bounds.upper);
+        qp.add_bounds(&r.lower, &r.upper);
+        if !feasible {
+            return QpStatus::Infeasible;
+        }
+        r.z_ref[..m].copy_from_slice(u_ref);
+        match qp.solve(&r.z_ref, &mut r.z) {
+            DenseQpStatus::Solved => {
+                u.copy_from_slice(&r.z[..m]);
+                QpStatus::Solved
+            }
+            DenseQpStatus::Infeasible => QpStatus::Infeasible,
+            DenseQpStatus::IterationLimit => QpStatus::SolverFailure,
         }
     }
 
@@ -372,6 +503,9 @@ pub struct SafetyFilter {
     brake: BrakeBackup,
     satisfied: Vec<bool>,
     rows: RowBuilder,
+    /// The task-level hand-off: a backup runs only once every Eventually part with an earlier
+    /// deadline is reached or past its deadline.
+    sequential: bool,
 }
 
 /// The filter QP and the buffers its rows are built in, apart from the backups, so that a row is
@@ -388,14 +522,27 @@ struct RowBuilder {
     scratch: Vec<f64>,
 }
 
+/// How a backup node moves with time, which decides the time-derivative term of its row.
+#[derive(Debug, Clone, Copy)]
+enum NodeMotion<'a> {
+    /// The node rides along with the plan's start (`dx_k/dt = S_k ẋ`): a horizon of constant
+    /// length, and node 0 of every plan.
+    Riding,
+    /// `K` stages of `H(t)/K` contracting to a deadline: `dx_k/dt = S_k ẋ − D_k/K` (12), with
+    /// `D_k` and `K`.
+    Uniform(&'a [f64], usize),
+    /// The time-aligned contraction grid: the node is at a fixed absolute time, so with the first
+    /// input `π_0` held it does not move, `dx_k/dt = S_k (ẋ − f(x) − g(x) π_0)`.
+    Aligned(&'a [f64]),
+}
+
 impl RowBuilder {
-    /// Adds `∇hᵀ (S ẋ − ε D/K) ≥ −α`, i.e. `(gᵀ Sᵀ∇h) · u ≥ −α − (Sᵀ∇h)·f + ε ∇h·D/K`, for the node of
-    /// `plan` with sensitivity `s` and stage sensitivity `d` (`None` unless the horizon contracts),
-    /// with `∇h` already in `self.grad`.
+    /// Adds `∇hᵀ dx_k/dt ≥ −α`, i.e. `(gᵀ Sᵀ∇h) · u ≥ −α − (Sᵀ∇h)·f + …` with the time-derivative
+    /// term of `motion`, for the node of sensitivity `s`, with `∇h` already in `self.grad`.
     fn push_node(
         &mut self,
         s: &DMatrix<f64>,
-        d: Option<(&[f64], usize)>,
+        motion: NodeMotion<'_>,
         alpha: f64,
         kind: RowKind,
         events: &mut FallbackCounts,
@@ -403,19 +550,24 @@ impl RowBuilder {
         for (j, w) in self.w.iter_mut().enumerate() {
             *w = (0..self.grad.len()).map(|i| s[(i, j)] * self.grad[i]).sum();
         }
-        let mut rhs = -alpha - dot(&self.w, &self.f);
-        if let Some((d, stages)) = d {
-            // The node moves with the contracting horizon: dx_k/dt = S_k ẋ − D_k/K (12).
-            rhs += dot(&self.grad, d) / stages as f64;
-        }
-        self.push_row(rhs, kind, events);
-    }
-
-    /// Adds `(gᵀ w) · u ≥ rhs`, dropping it (and counting it if violated) when `gᵀ w ≈ 0`.
-    fn push_row(&mut self, rhs: f64, kind: RowKind, events: &mut FallbackCounts) {
         for (j, r) in self.row.iter_mut().enumerate() {
             *r = (0..self.w.len()).map(|i| self.g[(i, j)] * self.w[i]).sum();
         }
+        let rhs = match motion {
+            NodeMotion::Riding => -alpha - dot(&self.w, &self.f),
+            // The node moves with the contracting horizon: dx_k/dt = S_k ẋ − D_k/K (12).
+            NodeMotion::Uniform(d, stages) => {
+                -alpha - dot(&self.w, &self.f) + dot(&self.grad, d) / stages as f64
+            }
+            // ∇hᵀ S_k g (u − π_0) ≥ −α: the row holds at u = π_0 whenever h ≥ 0.
+            NodeMotion::Aligned(pi0) => -alpha + dot(&self.row, pi0),
+        };
+        self.push_row(rhs, kind, events);
+    }
+
+    /// Adds `self.row · u ≥ rhs` (`self.row = gᵀ w`), dropping it (and counting it if violated)
+    /// when it has no input authority.
+    fn push_row(&mut self, rhs: f64, kind: RowKind, events: &mut FallbackCounts) {
         let norm = self.row.iter().map(|v| v * v).sum::<f64>().sqrt();
         if norm <= AUTHORITY_EPS {
             if rhs > 1e-9 {
@@ -495,11 +647,20 @@ impl SafetyFilter {
             };
             eventually.push(backup);
         }
-        let always = AlwaysSet::new(&task, settings.kappa, settings.gamma_always, n);
+        let margin = match settings.construction {
+            Construction::Task => settings.always_margin,
+            Construction::Paper => 0.0,
+        };
+        let always =
+            AlwaysSet::new(&task, settings.kappa, settings.gamma_always, n).with_margin(margin);
         let brake = BrakeBackup::new(settings.brake_horizon, settings.brake_stages, n, m);
         let mut qp = FilterQp::new(settings.q.clone());
         qp.configure(&settings.solver);
+        let deadlines: Vec<(usize, f64)> =
+            eventually.iter().map(|b| (b.part, b.schedule.b)).collect();
+        qp.set_relaxation_parts(&deadlines);
         Ok(SafetyFilter {
+            sequential: settings.construction == Construction::Task,
             satisfied: vec![false; task.parts().len()],
             rows: RowBuilder {
                 qp,
@@ -565,9 +726,21 @@ impl SafetyFilter {
         &self.satisfied
     }
 
-    /// Whether an Eventually part's backup runs at `t` (inside `[t₀, b]` and not yet reached).
+    /// Whether an Eventually part's backup runs at `t`: inside `[t₀, b]` (its start moved earlier by
+    /// the hand-off) and not yet reached; in the task-level construction also every Eventually part
+    /// with an earlier deadline reached or past its deadline, so that backups run one at a time in
+    /// the order of their deadlines.
     pub fn is_running(&self, backup: &EventuallyBackup, t: f64) -> bool {
-        !self.satisfied[backup.part] && backup.schedule.is_running(t)
+        !self.satisfied[backup.part]
+            && backup.schedule.is_running(t)
+            && (!self.sequential || self.previous_done(backup.schedule.b, t))
+    }
+
+    /// Whether every Eventually part with a deadline before `deadline` is reached or past it.
+    fn previous_done(&self, deadline: f64, t: f64) -> bool {
+        self.eventually
+            .iter()
+            .all(|o| o.schedule.b >= deadline || self.satisfied[o.part] || t > o.schedule.b)
     }
 
     /// One control step at time `t` and state `x`: writes the filtered input into `u`.
@@ -598,6 +771,9 @@ impl SafetyFilter {
     ) {
         let start = Instant::now();
         self.update_reached(t, x);
+        if self.settings.construction == Construction::Task {
+            self.hand_off(t);
+        }
         report.clear();
         // Backups (17)–(19) and their sensitivities.
         for k in 0..self.eventually.len() {
@@ -649,10 +825,30 @@ impl SafetyFilter {
         report.qp = self.rows.qp.solve(u_ref, &self.bounds, u);
         if report.qp != QpStatus::Solved {
             report.events.qp_infeasible += 1;
-            self.fallback_input(plant, t, x, u_ref, u);
+            match self.settings.construction {
+                Construction::Paper => self.fallback_input(plant, t, x, u_ref, u),
+                Construction::Task => self.prioritised_fallback(plant, t, x, u_ref, u, report),
+            }
         }
         self.bounds.clamp(u);
         report.filter_time = after_backups.elapsed();
+    }
+
+    /// The task-level hand-off: an unreached Eventually part whose backup has not started yet starts
+    /// it now when every Eventually part with an earlier deadline is reached or past its deadline
+    /// (so the next part's backup starts as soon as the previous part is reached, rather than
+    /// letting the reference carry the robot away until `a − lead`; its terminal time is then
+    /// `max(t + T, a)`, [`crate::backup::Schedule::backup_horizon`]).
+    fn hand_off(&mut self, t: f64) {
+        for k in 0..self.eventually.len() {
+            let b = &self.eventually[k];
+            if self.satisfied[b.part] || b.schedule.start <= t || t > b.schedule.b {
+                continue;
+            }
+            if self.previous_done(b.schedule.b, t) {
+                self.eventually[k].start_early(t);
+            }
+        }
     }
 
     /// Marks Eventually parts whose target holds now, inside their window.
@@ -680,13 +876,11 @@ impl SafetyFilter {
             return h; // ψ = True: nothing to reach, no row.
         }
         let stages = plan.stages();
-        let d = plan
-            .contracting
-            .then(|| (plan.stage_sensitivity(stages), stages));
+        let motion = node_motion(plan, stages);
         let alpha = self.settings.gamma_eventually * h;
         rows.push_node(
             &plan.sensitivities[stages],
-            d,
+            motion,
             alpha,
             RowKind::Eventually(backup.part),
             events,
@@ -709,6 +903,9 @@ impl SafetyFilter {
         };
         let rows = &mut self.rows;
         for node in 0..=last {
+            if !plan.is_distinct_node(node) {
+                continue; // it repeats the terminal node
+            }
             let (from, to) = (plan.node_time(node.saturating_sub(1)), plan.node_time(node));
             let Some(h) = self
                 .always
@@ -716,12 +913,9 @@ impl SafetyFilter {
             else {
                 continue;
             };
-            let d = plan
-                .contracting
-                .then(|| (plan.stage_sensitivity(node), plan.stages()));
             rows.push_node(
                 &plan.sensitivities[node],
-                d,
+                node_motion(plan, node),
                 self.always.alpha(h),
                 RowKind::Always { part, node },
                 events,
@@ -729,7 +923,62 @@ impl SafetyFilter {
         }
     }
 
-    /// The fallback input (docs/method.md): `π_0` of the running Eventually backup with the earliest
+    /// The prioritised fallback of the task-level construction (docs/method.md, "Fallbacks"): the
+    /// Always rows of every backup hard and the Eventually rows relaxed with the least violation;
+    /// else the Always rows of one backup (the running Eventually backups' by deadline, then the
+    /// braking backup's, computed now if it was not); else the braking input. Counts which held.
+    fn prioritised_fallback<P: Plant + ?Sized>(
+        &mut self,
+        plant: &P,
+        t: f64,
+        x: &[f64],
+        u_ref: &[f64],
+        u: &mut [f64],
+        report: &mut StepReport,
+    ) {
+        let mut order: smallvec::SmallVec<[(f64, usize); 8]> = self
+            .eventually
+            .iter()
+            .filter(|b| self.is_running(b, t) && b.plan().is_some())
+            .map(|b| (b.schedule.b, b.part))
+            .collect();
+        order.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let qp = &mut self.rows.qp;
+        let all_always = |k: RowKind| matches!(k, RowKind::Always { .. });
+        if qp.solve_relaxed(u_ref, &self.bounds, u, all_always) == QpStatus::Solved {
+            report.events.reach_relaxed += 1;
+            return;
+        }
+        for &(_, part) in &order {
+            let own = |k: RowKind| matches!(k, RowKind::Always { part: Some(p), .. } if p == part);
+            if qp.solve_relaxed(u_ref, &self.bounds, u, own) == QpStatus::Solved {
+                report.events.safety_reduced += 1;
+                return;
+            }
+        }
+        if plant.braking().is_some() && !self.always.parts().is_empty() {
+            if !report.brake {
+                self.brake.compute(plant, x, t, &self.bounds);
+                report.brake = true;
+                self.always_rows(RowSource::Brake, &mut report.events);
+            }
+            let brake = |k: RowKind| matches!(k, RowKind::Always { part: None, .. });
+            if self.rows.qp.solve_relaxed(u_ref, &self.bounds, u, brake) == QpStatus::Solved {
+                report.events.safety_reduced += 1;
+                return;
+            }
+        }
+        report.events.brake_input += 1;
+        let mut jac = DMatrix::zeros(u.len(), x.len());
+        match plant.braking().filter(|_| !self.always.parts().is_empty()) {
+            Some(brake) => {
+                brake.braking_input(x, &self.bounds.lower, &self.bounds.upper, u, &mut jac)
+            }
+            None => u.copy_from_slice(u_ref),
+        }
+    }
+
+    /// The fallback input of the paper's construction (docs/method.md): `π_0` of the running Eventually backup with the earliest
     /// deadline, else of the braking backup, else `u_ref`; clamped to `U` by the caller.
     fn fallback_input<P: Plant + ?Sized>(
         &mut self,
@@ -756,6 +1005,16 @@ impl SafetyFilter {
             }
             None => u.copy_from_slice(u_ref),
         }
+    }
+}
+
+/// How node `k` of `plan` moves with time.
+fn node_motion(plan: &BackupPlan, k: usize) -> NodeMotion<'_> {
+    match (plan.contracting, plan.grid.aligned) {
+        (false, _) => NodeMotion::Riding,
+        (true, true) if k == 0 => NodeMotion::Riding,
+        (true, true) => NodeMotion::Aligned(plan.input(0)),
+        (true, false) => NodeMotion::Uniform(plan.stage_sensitivity(k), plan.stages()),
     }
 }
 

@@ -76,6 +76,45 @@ pub fn rollout_open_loop<P: Plant + ?Sized>(
     }
 }
 
+/// [`rollout_open_loop`] on the stages of `grid` (a zero-length stage repeats its node, with
+/// `A = I`).
+pub fn rollout_open_loop_grid<P: Plant + ?Sized>(
+    plant: &P,
+    x0: &[f64],
+    inputs: &[f64],
+    grid: &crate::backup::Grid,
+    states: &mut [f64],
+    sens: &mut [DMatrix<f64>],
+    work: &mut RolloutWork,
+) {
+    let (n, m) = (plant.state_dim(), plant.input_dim());
+    let stages = inputs.len() / m;
+    debug_assert_eq!(states.len(), (stages + 1) * n);
+    debug_assert_eq!(sens.len(), stages + 1);
+    states[..n].copy_from_slice(x0);
+    sens[0].fill_with_identity();
+    let mut last_length = f64::NAN;
+    for k in 0..stages {
+        let (done, next) = states.split_at_mut((k + 1) * n);
+        let xk = &done[k * n..];
+        let uk = &inputs[k * m..(k + 1) * m];
+        let (prev, rest) = sens.split_at_mut(k + 1);
+        let length = grid.length(k);
+        if length <= 0.0 {
+            next[..n].copy_from_slice(xk);
+            rest[0].copy_from(&prev[k]);
+            continue;
+        }
+        plant.step(xk, uk, length, &mut next[..n]);
+        // A linear plant's Jacobians depend on the stage length only.
+        if !plant.is_linear() || length != last_length {
+            plant.step_jacobians(xk, uk, length, &mut work.a, &mut work.b);
+            last_length = length;
+        }
+        work.a.mul_to(&prev[k], &mut rest[0]);
+    }
+}
+
 /// The sensitivity of the nodes to the stage length, `D_k = ∂x_k/∂Δ` (row-major, `(K + 1) · n`), of
 /// an open-loop plan whose `K` stages all last `Δ`: `D_0 = 0`, `D_{k+1} = A_k D_k + f(x_{k+1}) +
 /// g(x_{k+1}) π_k` (the derivative of a step's end state in its length is the vector field there,

@@ -31,6 +31,30 @@ pub enum AlwaysRows {
     StageZero,
 }
 
+/// Which construction the filter uses (`controller.construction`; docs/method.md, "Task-level
+/// construction").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Construction {
+    /// The task-level construction (the default): prioritised fallbacks (Always rows before
+    /// Eventually rows before the reference, the braking backup last), a contraction grid at fixed
+    /// absolute times, and the next part's backup started as soon as the previous part is reached.
+    #[default]
+    Task,
+    /// The paper's literal construction: `K` stages of `H(t)/K`, each backup from `a − lead`, and on
+    /// an infeasible QP the first input of the backup with the earliest deadline.
+    Paper,
+}
+
+impl Construction {
+    /// The name in scenario files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Construction::Task => "task",
+            Construction::Paper => "paper",
+        }
+    }
+}
+
 /// The box `U = [lower, upper]` of admissible inputs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InputBounds {
@@ -235,6 +259,13 @@ pub struct Settings {
     pub feedback_parts: Vec<usize>,
     /// The solvers and their options (defaults: [`SolverSettings::default`]).
     pub solver: SolverSettings,
+    /// The construction (default [`Construction::Task`]; [`Construction::Paper`] for comparison).
+    pub construction: Construction,
+    /// Margin on the Always set in the task-level construction: the backups and the filter keep
+    /// `h_G ≥ always_margin` at their nodes instead of `h_G ≥ 0`, which covers the chords of the
+    /// trajectory between nodes (default 0.05, in the units of the predicates' `h`; ignored by the
+    /// paper's construction).
+    pub always_margin: f64,
 }
 
 impl Settings {
@@ -260,6 +291,8 @@ impl Settings {
             substeps: 10,
             feedback_parts: Vec::new(),
             solver: SolverSettings::default(),
+            construction: Construction::Task,
+            always_margin: 0.05,
         }
     }
 
@@ -296,6 +329,7 @@ impl Settings {
         positive("controller.gamma_always", self.gamma_always)?;
         positive("controller.kappa", self.kappa)?;
         non_negative("controller.lead", self.lead)?;
+        non_negative("controller.always_margin", self.always_margin)?;
         positive("controller.scp_tolerance", self.scp_tolerance)?;
         positive("controller.brake_horizon", self.brake_horizon)?;
         let count = |name: &str, v: usize, lo: usize, hi: usize| {

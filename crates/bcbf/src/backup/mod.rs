@@ -18,7 +18,7 @@ pub use attempts::BackupStatus;
 pub use brake::BrakeBackup;
 pub use feedback::{target_centre, validate_feedback_parts, FeedbackBackup};
 pub use mpc::MpcBackup;
-pub use plan::BackupPlan;
+pub use plan::{BackupPlan, Grid};
 
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
@@ -128,6 +128,15 @@ impl EventuallyBackup {
         }
     }
 
+    /// Starts the backup at `t`, before its scheduled start `t₀` ([`Schedule::start_early`]).
+    pub fn start_early(&mut self, t: f64) {
+        self.schedule.start_early(t);
+        match &mut self.backup {
+            Backup::Mpc(b) => b.schedule.start_early(t),
+            Backup::Feedback(b) => b.schedule.start_early(t),
+        }
+    }
+
     /// Forgets the previous plan.
     pub fn reset(&mut self) {
         match &mut self.backup {
@@ -154,6 +163,12 @@ impl EventuallyBackup {
 
 /// When an Eventually part's backup runs: `[t₀, b]` with `t₀ = max(a − lead, 0)`, horizon
 /// `H(t) = min(T, b − t)` and contraction (`ε = 1`) for `t > b − T`.
+///
+/// A backup started early ([`Schedule::start_early`], the task-level construction's hand-off: the
+/// next part's backup starts as soon as the previous part is reached) runs from its `start < t₀`;
+/// before `t₀` its terminal time is `max(t + H(t), a)`, inside the window, so its horizon is
+/// `max(min(T, b − t), a − t)`, and it contracts (towards the fixed terminal time `a`) while
+/// `t < a − T`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Schedule {
     /// Window start `a`.
@@ -164,6 +179,8 @@ pub struct Schedule {
     pub t0: f64,
     /// Maximum horizon `T`.
     pub horizon: f64,
+    /// When the backup starts: `t₀`, or earlier once [`Schedule::start_early`] moved it.
+    pub start: f64,
 }
 
 impl Schedule {
@@ -174,22 +191,50 @@ impl Schedule {
             b,
             t0: (a - lead).max(0.0),
             horizon,
+            start: (a - lead).max(0.0),
         }
     }
 
-    /// The contractive horizon `H(t) = min(T, b − t)`, never negative; exactly 0 at `t = b`.
+    /// Moves the start to `t` if that is earlier.
+    pub fn start_early(&mut self, t: f64) {
+        self.start = self.start.min(t);
+    }
+
+    /// Whether `t` lies before `t₀` in a backup started early.
+    fn before_t0(&self, t: f64) -> bool {
+        self.start < self.t0 && t < self.t0
+    }
+
+    /// The contractive horizon `H(t) = min(T, b − t)`, never negative; exactly 0 at `t = b`. Before
+    /// `t₀` in a backup started early, `max(H(t), a − t)`.
     pub fn backup_horizon(&self, t: f64) -> f64 {
-        self.horizon.min(self.b - t).max(0.0)
+        let h = self.horizon.min(self.b - t).max(0.0);
+        if self.before_t0(t) {
+            h.max(self.a - t)
+        } else {
+            h
+        }
     }
 
-    /// `ε(t)`: whether the horizon is contracting (`t > b − T`).
+    /// `ε(t)`: whether the horizon is contracting (`t > b − T`, or, before `t₀` in a backup started
+    /// early, `t < a − T`).
     pub fn epsilon_contracting(&self, t: f64) -> bool {
-        t > self.b - self.horizon
+        t > self.b - self.horizon || (self.before_t0(t) && t < self.a - self.horizon)
     }
 
-    /// Whether the backup runs at `t` (`t₀ ≤ t ≤ b`).
+    /// The fixed terminal time of a contracting horizon at `t`: `b`, or `a` before `a − T` in a
+    /// backup started early.
+    pub fn contraction_end(&self, t: f64) -> f64 {
+        if t > self.b - self.horizon {
+            self.b
+        } else {
+            self.a
+        }
+    }
+
+    /// Whether the backup runs at `t` (`start ≤ t ≤ b`; `start = t₀` unless started early).
     pub fn is_running(&self, t: f64) -> bool {
-        self.t0 <= t + crate::barrier::WINDOW_EPS && t <= self.b
+        self.start <= t + crate::barrier::WINDOW_EPS && t <= self.b
     }
 
     /// The time the horizon starts to contract, `b − T`.

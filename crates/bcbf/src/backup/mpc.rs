@@ -32,11 +32,11 @@
 mod convex_model;
 
 use super::attempts::{solve_with_fallbacks, Attempts, BackupStatus, PlanState, SolveInput};
-use super::{BackupPlan, Schedule};
+use super::{BackupPlan, Grid, Schedule};
 use crate::barrier::AlwaysSet;
 use crate::dynamics::Plant;
-use crate::sensitivity::{stage_jacobians, RolloutWork};
-use crate::settings::{InputBounds, Settings};
+use crate::sensitivity::RolloutWork;
+use crate::settings::{Construction, InputBounds, Settings};
 use crate::solver::{Affine, ConeMark, ConicProgram, SolveObserver};
 use crate::spec::{Predicate, Shape, StateFormula};
 use clarabel::solver::DefaultSettings;
@@ -90,13 +90,13 @@ const LINEAR_SETTLE: f64 = 1e-6;
 /// strictly inactive at a subproblem's solution (the certificate of [`MpcBackup::iterate_scp`]).
 const INACTIVE_MARGIN: f64 = 1e-3;
 
-/// One backup problem: the plant, the state `x` at time `t`, the stage length `Δ`, the Always set
+/// One backup problem: the plant, the state `x` at time `t`, the stage lengths, the Always set
 /// and the input bounds.
 struct Problem<'a, P: ?Sized> {
     plant: &'a P,
     x: &'a [f64],
     t: f64,
-    dt: f64,
+    grid: Grid,
     always: &'a AlwaysSet,
     bounds: &'a InputBounds,
 }
@@ -374,12 +374,28 @@ impl MpcBackup {
             .sum()
     }
 
+    /// The stage lengths of a plan from `t` over `horizon`: `K` stages of `horizon / K`, or, in the
+    /// task-level construction while the horizon contracts to the deadline `b`, the time-aligned
+    /// grid of nominal stage `T / K` whose nodes stay at `b − j T/K` ([`Grid::aligned`]).
+    fn grid_for(&self, t: f64, horizon: f64) -> Grid {
+        let (k, big_t) = (self.settings.stages, self.settings.horizon);
+        let to_deadline = (self.schedule.b - t - horizon).abs() < 1e-9;
+        if self.settings.construction == Construction::Task
+            && to_deadline
+            && horizon <= big_t + 1e-9
+        {
+            Grid::aligned(horizon, big_t / k as f64, k)
+        } else {
+            Grid::uniform(horizon / k as f64, k)
+        }
+    }
+
     /// Whether every node of the candidate's rollout (now `self.iterate`) with active Always parts
     /// has `h_G ≥ 0` (the smooth value, which is below the exact one).
     fn rollout_keeps_always<P: Plant + ?Sized>(&mut self, p: &Problem<'_, P>) -> bool {
         let k_stages = self.settings.stages;
         (1..=k_stages).all(|k| {
-            let (lo, hi) = (p.t + (k - 1) as f64 * p.dt, p.t + k as f64 * p.dt);
+            let (lo, hi) = (p.t + p.grid.offset(k - 1), p.t + p.grid.offset(k));
             let xk = self.iterate.state(k);
             match p
                 .always
@@ -409,10 +425,11 @@ impl MpcBackup {
             plant,
             x,
             t,
-            dt,
+            grid,
             bounds,
             ..
         } = *p;
+        let dt = grid.dt;
         let m = bounds.lower.len();
         let brake = plant.braking().filter(|_| !plant.is_linear());
         if let Some(brake) = brake {
@@ -432,7 +449,7 @@ impl MpcBackup {
             }
         }
         self.iterate.start_time = t;
-        self.iterate.rollout(plant, x, dt, &mut self.work);
+        self.iterate.rollout_grid(plant, x, grid, &mut self.work);
         // Linearizing an obstacle around this guess can wall the target off; a first solve without
         // the linearized Always constraints gives a better linearization point (never a plan).
         self.relax = true;
@@ -449,7 +466,7 @@ impl MpcBackup {
             plant,
             x,
             t,
-            dt,
+            grid,
             bounds,
             ..
         } = *p;
@@ -469,7 +486,7 @@ impl MpcBackup {
             bounds.clamp(stage);
         }
         self.candidate.start_time = t;
-        self.candidate.rollout(plant, x, dt, &mut self.work);
+        self.candidate.rollout_grid(plant, x, grid, &mut self.work);
         let slack = self.slacks.iter().map(|&i| z[i]).fold(0.0, f64::max);
         let n = plant.state_dim();
         let defect = z[km..km + self.candidate.stages() * n]
@@ -506,7 +523,7 @@ impl MpcBackup {
             plant,
             x,
             t,
-            dt,
+            grid,
             always,
             bounds,
         } = *p;
@@ -589,10 +606,16 @@ impl MpcBackup {
             }
         }
         // Dynamics (17b), linearized around the iterate (exact for linear plants).
+        let mut last_length = f64::NAN;
         for k in 0..k_stages {
             let (xb, ub) = (lin.state(k), lin.input(k));
-            plant.step(xb, ub, dt, &mut self.next);
-            stage_jacobians(plant, k, xb, ub, dt, &mut self.a, &mut self.b);
+            let length = grid.length(k);
+            plant.step(xb, ub, length, &mut self.next);
+            // A linear plant's Jacobians depend on the stage length only.
+            if !plant.is_linear() || length != last_length {
+                plant.step_jacobians(xb, ub, length, &mut self.a, &mut self.b);
+                last_length = length;
+            }
             for i in 0..n {
                 let e = prog.new_equal_zero();
                 e.add_component(node(k + 1), i, 1.0);
@@ -696,12 +719,18 @@ impl MpcBackup {
         // the filter uses. Node k carries the parts whose window meets the stage [t_{k−1}, t_k]; the
         // chain compares node k with node k−1 only when both carry the same parts, and a node whose
         // set changed must be inside (h_G ≥ 0).
-        let rho = (1.0 - self.settings.gamma_always * dt).max(0.0);
-        let stage = |k: usize| (t + k.saturating_sub(1) as f64 * dt, t + k as f64 * dt);
+        // A node after a zero-length stage repeats the previous node and carries nothing.
+        let (gamma, margin) = (self.settings.gamma_always, always.margin());
+        let stage = |k: usize| (t + grid.offset(k.saturating_sub(1)), t + grid.offset(k));
         let (prev_set, set) = (&mut self.prev_set, &mut self.set);
         let (lo, hi) = stage(0);
         always.active_over(lo, hi, prev_set);
         for k in 1..=k_stages {
+            let length = grid.length(k - 1);
+            if length <= 0.0 {
+                continue;
+            }
+            let rho = (1.0 - gamma * length).max(0.0);
             let (lo, hi) = stage(k);
             always.active_over(lo, hi, set);
             if !set.is_empty() {
@@ -728,7 +757,7 @@ impl MpcBackup {
                                 (slacks, linearized),
                                 relax,
                                 &[now, before],
-                                Affine::constant(0.0),
+                                Affine::constant(-margin * (1.0 - rho)),
                             );
                         } else {
                             constrain(
@@ -736,7 +765,7 @@ impl MpcBackup {
                                 (slacks, linearized),
                                 relax,
                                 &[now],
-                                Affine::constant(0.0),
+                                Affine::constant(-margin),
                             );
                         }
                     }
@@ -786,14 +815,14 @@ impl Attempts for MpcBackup {
         horizon: f64,
         start: PlanState,
     ) -> Option<BackupStatus> {
-        let problem = problem(input, horizon / self.settings.stages as f64);
+        let problem = problem(input, self.grid_for(input.t, horizon));
         let warm = start.has_plan;
         if warm {
             // The shifted plan's sensitivities are computed only if it is kept (the iterations
             // read its inputs and states).
             let SolveInput { plant, x, t, .. } = *input;
             self.shifted
-                .shift_states_from(&self.plan, plant, x, t, problem.dt);
+                .shift_states_from(&self.plan, plant, x, t, problem.grid);
             self.iterate.copy_from(&self.shifted);
             // The solver's first guess of the active rows follows their trend over the last steps.
             self.program.begin_step();
@@ -825,12 +854,12 @@ impl Attempts for MpcBackup {
         start: PlanState,
     ) -> Option<usize> {
         self.soft_terminal = true;
-        let dt = (self.schedule.b - input.t).max(horizon) / self.settings.stages as f64;
-        let problem = problem(input, dt);
+        let grid = self.grid_for(input.t, (self.schedule.b - input.t).max(horizon));
+        let problem = problem(input, grid);
         if start.has_plan {
             let SolveInput { plant, x, t, .. } = *input;
             self.iterate
-                .shift_from(&self.plan, plant, x, t, dt, &mut self.work);
+                .shift_from_grid(&self.plan, plant, x, t, grid, &mut self.work);
         } else {
             self.cold_guess(&problem);
         }
@@ -847,21 +876,21 @@ impl Attempts for MpcBackup {
     /// The previous plan shifted by [`Attempts::reach`] (by [`BackupPlan::shift_states_from`]),
     /// with its sensitivities.
     fn keep_shifted<P: Plant + ?Sized>(&mut self, input: &SolveInput<'_, P>, _horizon: f64) {
-        let dt = self.shifted.stage_dt;
+        let grid = self.shifted.grid;
         self.shifted
-            .rollout(input.plant, input.x, dt, &mut self.work);
+            .rollout_grid(input.plant, input.x, grid, &mut self.work);
         std::mem::swap(&mut self.plan, &mut self.shifted);
         self.plan.contracting = self.schedule.epsilon_contracting(input.t);
     }
 }
 
-/// The backup problem of `input` with stage length `dt`.
-fn problem<'a, P: ?Sized>(input: &SolveInput<'a, P>, dt: f64) -> Problem<'a, P> {
+/// The backup problem of `input` on `grid`.
+fn problem<'a, P: ?Sized>(input: &SolveInput<'a, P>, grid: Grid) -> Problem<'a, P> {
     Problem {
         plant: input.plant,
         x: input.x,
         t: input.t,
-        dt,
+        grid,
         always: input.always,
         bounds: input.bounds,
     }

@@ -255,6 +255,10 @@ pub struct ControllerFile {
     pub feedback_parts: Vec<usize>,
     /// `[controller.solver]`.
     pub solver: SolverFile,
+    /// `task` (the default) or `paper` (the paper's literal construction).
+    pub construction: String,
+    /// Margin on the Always set (task-level construction).
+    pub always_margin: f64,
 }
 
 /// `[controller.solver]`, mirroring [`SolverSettings`].
@@ -314,6 +318,8 @@ impl Default for ControllerFile {
             brake_always: s.brake_always,
             feedback_parts: Vec::new(),
             solver: SolverFile::default(),
+            construction: s.construction.name().into(),
+            always_margin: s.always_margin,
         }
     }
 }

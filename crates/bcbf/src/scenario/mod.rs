@@ -27,7 +27,7 @@ pub use reference::{reference_variables, ExpressionReference, ReferenceInput};
 pub use task::model_variables;
 
 use crate::dynamics::Plant;
-use crate::settings::{AlwaysRows, InputBounds, Settings, SolverSettings};
+use crate::settings::{AlwaysRows, Construction, InputBounds, Settings, SolverSettings};
 use crate::spec::Task;
 use nalgebra::DMatrix;
 use overrides::{apply_override, collect_keys};
@@ -283,6 +283,18 @@ fn settings_from(
             })
         }
     };
+    let construction = match c.construction.as_str() {
+        "task" => Construction::Task,
+        "paper" => Construction::Paper,
+        other => {
+            return Err(crate::settings::SettingsError {
+                field: "controller.construction".into(),
+                message: format!(
+                    "must be `task` (the default) or `paper` (the paper's literal construction), got `{other}`"
+                ),
+            })
+        }
+    };
     let settings = Settings {
         dt: c.dt,
         horizon: c.horizon,
@@ -303,6 +315,8 @@ fn settings_from(
         substeps: file.sim.substeps,
         feedback_parts: c.feedback_parts.clone(),
         solver: solver_settings_from(&c.solver)?,
+        construction,
+        always_margin: c.always_margin,
     };
     settings.validate(m)?;
     Ok(settings)
