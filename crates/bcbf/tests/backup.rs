@@ -6,7 +6,9 @@
 use bcbf::backup::{BackupPlan, BackupStatus, BrakeBackup, MpcBackup, Schedule};
 use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Dynamics, Plant};
-use bcbf::sensitivity::{rollout_open_loop, stage_length_sensitivity, RolloutWork};
+use bcbf::sensitivity::{
+    rollout_open_loop, rollout_open_loop_grid, stage_length_sensitivity, RolloutWork,
+};
 use bcbf::settings::{InputBounds, Settings};
 use bcbf::spec::{Predicate, Task};
 use nalgebra::DMatrix;
@@ -83,7 +85,15 @@ fn check_plan(
     let k = s.settings.stages;
     prop_assert_eq!(plan.stages(), k);
     prop_assert_eq!(plan.start_time, t);
-    prop_assert!((plan.stage_dt - horizon / k as f64).abs() <= 1e-12);
+    // K stages of H/K, or (the task-level construction while the horizon contracts to the
+    // deadline) the time-aligned grid: whole stages of T/K after a first one in (0, T/K].
+    if plan.grid.aligned {
+        let nominal = s.settings.horizon / k as f64;
+        prop_assert!((plan.stage_dt - nominal).abs() <= 1e-12);
+        prop_assert!(plan.grid.first > 0.0 && plan.grid.first <= nominal + 1e-6);
+    } else {
+        prop_assert!((plan.stage_dt - horizon / k as f64).abs() <= 1e-12);
+    }
     prop_assert!((plan.node_time(k) - (t + horizon)).abs() <= 1e-9);
     for stage in plan.inputs.chunks(2) {
         for j in 0..2 {
@@ -98,11 +108,11 @@ fn check_plan(
     let mut states = vec![0.0; (k + 1) * 4];
     let mut sens = vec![DMatrix::zeros(4, 4); k + 1];
     let mut work = RolloutWork::new(4, 2);
-    rollout_open_loop(
+    rollout_open_loop_grid(
         &s.plant,
         x,
         &plan.inputs,
-        plan.stage_dt,
+        &plan.grid,
         &mut states,
         &mut sens,
         &mut work,

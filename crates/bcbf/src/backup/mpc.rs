@@ -86,6 +86,10 @@ const DEFECT_REJECT: f64 = 0.5;
 /// far more.
 const LINEAR_SETTLE: f64 = 1e-6;
 
+/// The constant that makes the Always constraint of a node after a zero-length stage (which
+/// repeats the previous node) vacuous, in the units of the predicates' `h`.
+const VACUOUS: f64 = 100.0;
+
 /// Smallest margin, in the units of the constraint rows, for which a linearized constraint counts as
 /// strictly inactive at a subproblem's solution (the certificate of [`MpcBackup::iterate_scp`]).
 const INACTIVE_MARGIN: f64 = 1e-3;
@@ -376,7 +380,8 @@ impl MpcBackup {
 
     /// The stage lengths of a plan from `t` over `horizon`: `K` stages of `horizon / K`, or, in the
     /// task-level construction while the horizon contracts to the deadline `b`, the time-aligned
-    /// grid of nominal stage `T / K` whose nodes stay at `b − j T/K` ([`Grid::aligned`]).
+    /// grid whose nodes stay at `b − jΔ` ([`Grid::aligned`]), `Δ` the smallest whole number of
+    /// control periods with `KΔ ≥ T`.
     fn grid_for(&self, t: f64, horizon: f64) -> Grid {
         let (k, big_t) = (self.settings.stages, self.settings.horizon);
         let to_deadline = (self.schedule.b - t - horizon).abs() < 1e-9;
@@ -384,7 +389,11 @@ impl MpcBackup {
             && to_deadline
             && horizon <= big_t + 1e-9
         {
-            Grid::aligned(horizon, big_t / k as f64, k)
+            // The nominal stage a whole number of control periods, so that the first stage is
+            // never shorter than one (for a deadline on the control grid).
+            let dt = self.settings.dt;
+            let nominal = dt * (big_t / (k as f64 * dt) - 1e-9).ceil().max(1.0);
+            Grid::aligned(horizon, nominal, k)
         } else {
             Grid::uniform(horizon / k as f64, k)
         }
@@ -719,7 +728,9 @@ impl MpcBackup {
         // the filter uses. Node k carries the parts whose window meets the stage [t_{k−1}, t_k]; the
         // chain compares node k with node k−1 only when both carry the same parts, and a node whose
         // set changed must be inside (h_G ≥ 0).
-        // A node after a zero-length stage repeats the previous node and carries nothing.
+        // A node after a zero-length stage repeats the previous node: its constraint is kept, so
+        // that the program's structure stays the same as stages drop out of an aligned grid, but
+        // made vacuous by a constant far above any decay it could ask for.
         let (gamma, margin) = (self.settings.gamma_always, always.margin());
         let stage = |k: usize| (t + grid.offset(k.saturating_sub(1)), t + grid.offset(k));
         let (prev_set, set) = (&mut self.prev_set, &mut self.set);
@@ -727,9 +738,7 @@ impl MpcBackup {
         always.active_over(lo, hi, prev_set);
         for k in 1..=k_stages {
             let length = grid.length(k - 1);
-            if length <= 0.0 {
-                continue;
-            }
+            let vacuous = if length > 0.0 { 0.0 } else { VACUOUS };
             let rho = (1.0 - gamma * length).max(0.0);
             let (lo, hi) = stage(k);
             always.active_over(lo, hi, set);
@@ -757,7 +766,7 @@ impl MpcBackup {
                                 (slacks, linearized),
                                 relax,
                                 &[now, before],
-                                Affine::constant(-margin * (1.0 - rho)),
+                                Affine::constant(vacuous - margin * (1.0 - rho)),
                             );
                         } else {
                             constrain(
@@ -765,7 +774,7 @@ impl MpcBackup {
                                 (slacks, linearized),
                                 relax,
                                 &[now],
-                                Affine::constant(-margin),
+                                Affine::constant(vacuous - margin),
                             );
                         }
                     }
@@ -777,6 +786,7 @@ impl MpcBackup {
                         let xk = lin.state(k);
                         if let Some(h) = always.value_grad_with(xk, lo, hi, grad, scratch) {
                             let mut e = linear_model(h, grad, node(k), xk);
+                            e.constant += vacuous;
                             let (plo, phi) = stage(k - 1);
                             let xp = if k == 1 { x } else { lin.state(k - 1) };
                             if chained {
