@@ -79,16 +79,16 @@ fn start_up_and_other_fallbacks_add_up_to_the_counts() {
     let (all, start_up, rest) = split(&summary);
     assert_eq!(
         all,
-        "backup_recovery 2, backup_start_infeasible 25, scp_not_converged 20, uncontrollable_row 12"
+        "qp_infeasible 60, backup_infeasible 143, backup_recovery 12, backup_start_infeasible 131, scp_not_converged 1, uncontrollable_row 50, reach_relaxed 5, safety_reduced 55"
     );
     assert_eq!(
         start_up.as_deref(),
-        Some("backup_recovery 2, backup_start_infeasible 25, scp_not_converged 4"),
+        Some("backup_infeasible 143, backup_recovery 12, backup_start_infeasible 131"),
         "{summary}"
     );
     let rest = rest.expect("events after the start-up");
     assert!(
-        rest.starts_with("scp_not_converged 16 (SCP at its iteration limit: its feasible last iterate used), uncontrollable_row 12 ("),
+        rest.starts_with("qp_infeasible 60 (filter QP infeasible: solved again by priority (below), or the backup's first input (paper construction)), scp_not_converged 1 (SCP at its iteration limit: its feasible last iterate used), uncontrollable_row 50 ("),
         "{rest}"
     );
     let mut sum = counts(start_up.as_deref().unwrap());
@@ -101,7 +101,10 @@ fn start_up_and_other_fallbacks_add_up_to_the_counts() {
 #[test]
 fn a_run_without_start_up_events_says_so_by_omission_and_none_is_one_line() {
     let (all, start_up, rest) = split(&run("three_obstacles"));
-    assert_eq!(all, "qp_infeasible 28, uncontrollable_row 79");
+    assert_eq!(
+        all,
+        "qp_infeasible 28, backup_infeasible 10, uncontrollable_row 39, brake_input 28"
+    );
     assert_eq!(start_up, None);
     assert!(rest
         .expect("the events")
