@@ -22,6 +22,11 @@
 //! The first failure of each run is classified by its mechanism, read off the run's records (the
 //! backup statuses and QP statuses of each step), as the task-level guarantees issue tabulates
 //! them.
+//!
+//! Measured (`--runs 300 --seed 1`, BENCHMARKS.md has every remedy's row): the paper's construction
+//! (`--set controller.construction=paper`) satisfies 72 of 300 (24.0 %) and enters an obstacle in
+//! 77 (25.7 %); the task-level construction, the default, satisfies 135 (45.0 %) and enters an
+//! obstacle in 38 (12.7 %).
 
 use bcbf::backup::BackupStatus;
 use bcbf::filter::QpStatus;

@@ -37,7 +37,9 @@ pub enum AlwaysRows {
 pub enum Construction {
     /// The task-level construction (the default): prioritised fallbacks (Always rows before
     /// Eventually rows before the reference, the braking backup last), a contraction grid at fixed
-    /// absolute times, and the next part's backup started as soon as the previous part is reached.
+    /// absolute times, the Eventually backups one at a time by deadline with the next started as
+    /// soon as the previous part is reached, and the Always margin
+    /// ([`Settings::always_margin`]).
     #[default]
     Task,
     /// The paper's literal construction: `K` stages of `H(t)/K`, each backup from `a − lead`, and on

@@ -26,8 +26,12 @@
 //! target, a recovery plan with the reach constraint softened and the horizon `b − t` is tried
 //! (see [`BackupStatus::Recovery`]).
 //!
-//! The number of stages `K` is fixed and the stage length is `Δ = H(t)/K`, which keeps the problem's
-//! structure fixed as the horizon contracts.
+//! The number of stages `K` is fixed, which keeps the problem's structure fixed as the horizon
+//! contracts. The stage length is `Δ = H(t)/K` (the paper's construction, and the task-level one
+//! before the contraction); in the task-level construction, while the horizon contracts to the
+//! deadline, the nodes stay at fixed absolute times ([`Grid::aligned`]): the first stage shortens,
+//! passed stages become zero-length stages at the end, whose nodes repeat the terminal state and
+//! whose Always constraints are kept, vacuous, so that the structure does not change.
 
 mod convex_model;
 
