@@ -8,7 +8,7 @@ use bcbf::barrier::AlwaysSet;
 use bcbf::dynamics::{DoubleIntegrator, Dynamics, Plant};
 use bcbf::filter::{FilterQp, QpStatus, RowKind, SafetyFilter, StepReport};
 use bcbf::sensitivity::{rollout_open_loop, RolloutWork};
-use bcbf::settings::{AlwaysRows, InputBounds, Settings};
+use bcbf::settings::{AlwaysRows, Construction, InputBounds, Settings};
 use bcbf::sim::{Reference, Sinusoid};
 use bcbf::spec::{Predicate, Task};
 use nalgebra::{DMatrix, Matrix2, Vector2};
@@ -418,7 +418,13 @@ fn rebuild_rows(
     x: &[f64],
 ) -> Vec<KindRow> {
     let st = filter.settings();
-    let mut always = AlwaysSet::new(filter.task(), st.kappa, st.gamma_always, 4);
+    // The task-level construction keeps h_G ≥ always_margin (docs/method.md).
+    let margin = match st.construction {
+        Construction::Task => st.always_margin,
+        Construction::Paper => 0.0,
+    };
+    let mut always =
+        AlwaysSet::new(filter.task(), st.kappa, st.gamma_always, 4).with_margin(margin);
     let (mut f, mut g) = (vec![0.0; 4], DMatrix::zeros(4, 2));
     plant.drift(x, &mut f);
     plant.input_matrix(x, &mut g);
@@ -458,7 +464,11 @@ fn rebuild_rows(
                         .iter()
                         .any(|(p, s)| *p == b.part && s.name() == "recovery")
             );
-            if contracting {
+            if contracting && plan.grid.aligned {
+                // A node at a fixed absolute time: dx_K/dt = S_K (ẋ − f − g π_0).
+                let pi0 = Vector2::new(plan.input(0)[0], plan.input(0)[1]);
+                rhs = -st.gamma_eventually * h + a.dot(&pi0);
+            } else if contracting {
                 let d = stage_derivative(plant, plan, plan.stages(), goal);
                 rhs += dot(&grad, &d) / plan.stages() as f64;
             }
@@ -471,12 +481,20 @@ fn rebuild_rows(
     }
     for &(part, plan, contracting, goal) in &plans {
         for node in 0..=last(plan.stages()) {
+            if !plan.is_distinct_node(node) {
+                continue; // it repeats the terminal node of an aligned grid
+            }
             // Node k carries the Always parts whose window meets the stage [t_{k−1}, t_k] before it.
             let (from, to) = (plan.node_time(node.saturating_sub(1)), plan.node_time(node));
             if let Some(h) = always.value_grad_during(plan.state(node), from, to, &mut grad) {
                 let (a, wf) = row_from(&plan.sensitivities[node], &grad, &f, &g);
                 let mut rhs = -always.alpha(h) - wf;
-                if contracting {
+                if contracting && plan.grid.aligned {
+                    if node > 0 {
+                        let pi0 = Vector2::new(plan.input(0)[0], plan.input(0)[1]);
+                        rhs = -always.alpha(h) + a.dot(&pi0);
+                    }
+                } else if contracting {
                     rhs += dot(&grad, &stage_derivative(plant, plan, node, goal))
                         / plan.stages() as f64;
                 }
