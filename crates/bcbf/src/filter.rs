@@ -829,6 +829,8 @@ impl SafetyFilter {
                 Construction::Paper => self.fallback_input(plant, t, x, u_ref, u),
                 Construction::Task => self.prioritised_fallback(plant, t, x, u_ref, u, report),
             }
+            // The fallback may have added the braking backup's rows.
+            report.rows = self.rows.qp.rows();
         }
         self.bounds.clamp(u);
         report.filter_time = after_backups.elapsed();

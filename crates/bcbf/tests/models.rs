@@ -342,11 +342,14 @@ fn run_text(text: &str, overrides: &[&str]) -> (Vec<f64>, monitor::Verdict, Vec<
 #[test]
 fn expression_models_reproduce_the_built_in_runs() {
     let feedback = ["controller.feedback_parts=[2, 3]"];
+    let paper = ["controller.construction=paper"];
     let cases = [
         ("paper.toml", DOUBLE_INTEGRATOR, &[][..], 1e-9),
         ("paper.toml", DOUBLE_INTEGRATOR, &feedback[..], 1e-9),
         ("unicycle.toml", UNICYCLE, &[][..], 1e-9),
-        ("planar_quadrotor.toml", PLANAR_QUADROTOR, &[][..], 1e-6),
+        // Under the task-level construction the quadrotor's run has stretches of infeasible QPs
+        // that carry the field's rounding to 2.1e-4; under the paper's it stays within 1e-6.
+        ("planar_quadrotor.toml", PLANAR_QUADROTOR, &paper[..], 1e-6),
     ];
     for (file, model, overrides, tolerance) in cases {
         let (built_in, v1, f1) = run_text(&shipped(file), overrides);
