@@ -222,7 +222,7 @@ fn variant(rng: &mut Rng) -> Option<Variant> {
         obstacles.push(Obstacle { ball, window });
     }
     let reference = match rng.pick(6) {
-        0 | 1 | 2 | 3 => ReferenceKind::Sinusoid,
+        0..=3 => ReferenceKind::Sinusoid,
         4 => ReferenceKind::Away,
         _ => ReferenceKind::IntoObstacle,
     };
