@@ -375,19 +375,19 @@ fn bad_inputs_exit_2_with_a_message_naming_the_field() {
     // Lines of the text form (scenarios/paper.toml).
     let text_cases: &[(&str, &str, &[&str])] = &[
         (
-            "F[0.2, 3] target1",
-            "F[3, 0.2] target1",
-            &["task: \nline 4, column 21: the interval `[3, 0.2]` has its start after its end (a > b)"],
+            "F[target1_start, target1_end] target1",
+            "F[target1_end, target1_start] target1",
+            &["task: \nline 4, column 45: the interval `[3, 0.2]` has its start after its end (a > b)"],
         ),
         (
-            "let obstacle = norm(p - [5, 2])^2 >= 1.5^2;",
-            "let obstacle = norm(q - [5, 2])^2 >= 1.5^2;",
+            "let obstacle = norm(p - obstacle_center)^2",
+            "let obstacle = norm(q - obstacle_center)^2",
             &["task: \nline 1, column 21: unknown variable `q`"],
         ),
         (
-            "G[0, 6] obstacle",
-            "G[0, 6] obstacle | target1",
-            &["task: \nline 4, column 18: disjunction (`|`, `or`) is not in the timed reach-avoid fragment"],
+            "G[obstacle_start, obstacle_end] obstacle",
+            "G[obstacle_start, obstacle_end] obstacle | target1",
+            &["task: \nline 4, column 42: disjunction (`|`, `or`) is not in the timed reach-avoid fragment"],
         ),
         (
             "kind = \"expression\"",
@@ -834,7 +834,7 @@ fn bad_feedback_parts_are_rejected() {
     let dir = temp_dir("feedback-half-plane");
     let file = edited_paper(
         &dir,
-        "let target2  = norm(p - [6, 5])^2 <= 1^2;",
+        "let target2  = norm(p - target2_center)^2 <= target2_radius^2;",
         "let target2  = px >= 6;",
     );
     let o = bcbf(&[

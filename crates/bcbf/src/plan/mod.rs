@@ -334,7 +334,12 @@ pub fn plan_from(
         )));
     }
     let dt = scenario.settings.dt;
-    let per_block = ((options.node_dt / dt).round() as usize).max(1);
+    let steps = crate::sim::step_count(scenario.duration, dt, crate::sim::MAX_STEPS).unwrap_or(1);
+    // Float checked: node_dt and dt are positive and finite (validated), the ratio is clamped
+    // to 1..=steps before the conversion.
+    let per_block = ((options.node_dt / dt)
+        .round()
+        .clamp(1.0, steps.max(1) as f64)) as usize;
     let grid = Grid::new(
         start.time,
         scenario.duration,

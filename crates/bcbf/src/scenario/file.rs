@@ -103,7 +103,7 @@ impl<'de> Deserialize<'de> for StateEntry {
         use serde::de::Error;
         match toml::Value::deserialize(deserializer)? {
             toml::Value::Float(v) => Ok(StateEntry::Number(v)),
-            // Float checked: a TOML integer taken as the number it writes.
+            // A TOML integer is the number it writes.
             toml::Value::Integer(v) => Ok(StateEntry::Number(v as f64)),
             toml::Value::String(text) => Ok(StateEntry::Expression(text)),
             other => Err(D::Error::custom(format!(

@@ -30,7 +30,7 @@ pub(super) fn params_from(
         }
         let number = |v: &toml::Value| match v {
             toml::Value::Float(x) => Some(*x),
-            // Float checked: a TOML integer taken as the number it writes.
+            // A TOML integer is the number it writes.
             toml::Value::Integer(x) => Some(*x as f64),
             _ => None,
         };

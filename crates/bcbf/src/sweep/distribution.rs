@@ -198,7 +198,7 @@ fn numbers(v: &[f64], vector: bool) -> toml::Value {
 fn number(v: &toml::Value) -> Option<f64> {
     match v {
         toml::Value::Float(x) => Some(*x),
-        // Float checked: a TOML integer taken as the number it writes.
+        // A TOML integer is the number it writes.
         toml::Value::Integer(x) => Some(*x as f64),
         _ => None,
     }
