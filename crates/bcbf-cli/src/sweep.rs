@@ -143,7 +143,7 @@ fn header(sweep: &Sweep, certify: bool) -> Vec<String> {
         h.extend(["plan", "safety_plan"].map(String::from));
     }
     h.push("robustness".to_string());
-    for (k, op) in sweep.part_ops().iter().enumerate() {
+    for (k, (op, _)) in sweep.parts().iter().enumerate() {
         let k = k + 1;
         h.push(format!("part{k}_robustness"));
         h.push(match op {
@@ -160,13 +160,12 @@ fn header(sweep: &Sweep, certify: bool) -> Vec<String> {
     h
 }
 
+/// A number's cell: empty for NaN (not judged).
 fn num(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x}")
-    } else if x.is_nan() {
+    if x.is_nan() {
         String::new()
     } else {
-        format!("{x}")
+        x.to_string()
     }
 }
 
@@ -202,7 +201,7 @@ fn record(sweep: &Sweep, row: &RunRow, certify: bool) -> Vec<String> {
         r.push(row.safety_plan.clone().unwrap_or_default());
     }
     r.push(num(row.robustness));
-    for k in 0..sweep.part_ops().len() {
+    for k in 0..sweep.parts().len() {
         match row.parts.get(k) {
             Some(p) => {
                 r.push(num(p.robustness));
@@ -628,7 +627,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<bool> {
     let head = header(&sweep, opts.certify);
     csv_out.write_record(&head)?;
     csv_out.flush()?;
-    let parts: Vec<(Temporal, (f64, f64))> = base_parts(&sweep)?;
+    let parts = sweep.parts().to_vec();
     let mut tally = Tally::new(head, parts.len());
     let (tx, rx) = std::sync::mpsc::sync_channel::<RunRow>(4 * jobs);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -695,18 +694,6 @@ pub fn sweep(opts: &SweepOptions) -> Result<bool> {
     }
     Ok(tally.by_status[RunStatus::Violated as usize] == 0
         && tally.by_status[RunStatus::Error as usize] == 0)
-}
-
-/// The base scenario's parts: kind and window.
-fn base_parts(sweep: &Sweep) -> Result<Vec<(Temporal, (f64, f64))>> {
-    let table = sweep.base_table().clone();
-    let scenario = bcbf::scenario::Scenario::from_table::<&str>(table, "sweep", &[])?;
-    Ok(scenario
-        .task
-        .parts()
-        .iter()
-        .map(|p| (p.op, (p.a, p.b)))
-        .collect())
 }
 
 fn finish(
@@ -901,26 +888,9 @@ pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<bool> {
         shards,
     };
     let interrupted = s0["interrupted"].as_bool().unwrap_or(false);
-    let parts: Vec<(Temporal, (f64, f64))> = parts_from_summary(&s0);
+    let parts = loaded.sweep.parts().to_vec();
     finish(out, &tally, &id, &parts, &loaded.sweep, interrupted, quiet)?;
     Ok(tally.by_status[RunStatus::Violated as usize] == 0)
-}
-
-fn parts_from_summary(s: &Value) -> Vec<(Temporal, (f64, f64))> {
-    let mut parts = Vec::new();
-    for (key, op) in [
-        ("always_violated", Temporal::Always),
-        ("eventually_missed", Temporal::Eventually),
-    ] {
-        for p in s[key].as_array().into_iter().flatten() {
-            let k = p["part"].as_u64().unwrap_or(0) as usize;
-            let a = p["interval"][0].as_f64().unwrap_or(0.0);
-            let b = p["interval"][1].as_f64().unwrap_or(0.0);
-            parts.push((k, op, (a, b)));
-        }
-    }
-    parts.sort_by_key(|p| p.0);
-    parts.into_iter().map(|(_, op, w)| (op, w)).collect()
 }
 
 fn short(h: &str) -> &str {

@@ -1,20 +1,13 @@
 //! The `bcbf` binary as a user runs it: exit statuses, output files, and the messages for bad input.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn bcbf(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bcbf"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
+use common::bcbf;
+use common::stderr;
+use std::path::{Path, PathBuf};
 
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bcbf-cli-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::temp_dir("cli-test", name)
 }
 
 fn paper_file() -> PathBuf {
@@ -46,10 +39,6 @@ fn edited(source: &Path, dir: &Path, from: &str, to: &str) -> PathBuf {
     let path = dir.join("edited.toml");
     std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
     path
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn summary(dir: &Path) -> serde_json::Value {

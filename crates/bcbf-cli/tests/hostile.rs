@@ -3,25 +3,15 @@
 //! status 2 and a message that names the key, the value and the rule (`check` says the same as
 //! `run`), or a run whose memory does not grow with its length.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-fn bcbf(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bcbf"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
+use common::bcbf;
+use common::stderr;
+use std::path::PathBuf;
+use std::process::Command;
 
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bcbf-hostile-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    common::temp_dir("hostile", name)
 }
 
 /// Sizes that overflowed, aborted or ate memory are refused when the scenario is loaded, by

@@ -2,29 +2,18 @@
 //! run by the test on the written file, not the planner's belief); `infeasible` and `not_found`
 //! exit 1 with their JSON; bad input exits 2 with the same located message as `bcbf run`.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn bcbf(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bcbf"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
+use common::bcbf;
+use common::stderr;
+use std::path::{Path, PathBuf};
 
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bcbf-plan-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::temp_dir("plan-test", name)
 }
 
 fn scenario_file(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../scenarios/{name}.toml"))
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn plan_json(dir: &Path) -> serde_json::Value {

@@ -3,26 +3,16 @@
 //! is an `invalid` row, replays reproduce their run, and bad input is exit 2 with a message
 //! naming the file and the key.
 
+mod common;
+
+use common::bcbf;
+use common::stderr;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn bcbf(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bcbf"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
+use std::process::Command;
 
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bcbf-sweep-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    common::temp_dir("sweep", name)
 }
 
 fn scenarios() -> String {

@@ -280,30 +280,18 @@ fn expression_models_read_parameters() {
     let with_param = text
         .replace("\"-brake_gain * v\"", "\"-stop_gain * v\"")
         .replace("[params]\n", "[params]\nstop_gain = 2.0\n");
-    let a = load(
-        &text,
-        &[
-            "duration=1",
-            "params.safety_end=1",
-            "params.target1_start=0",
-            "params.target1_end=1",
-            "params.target2_start=0",
-            "params.target2_end=1",
-            "controller.horizon=1",
-        ],
-    );
-    let b = load(
-        &with_param,
-        &[
-            "duration=1",
-            "params.safety_end=1",
-            "params.target1_start=0",
-            "params.target1_end=1",
-            "params.target2_start=0",
-            "params.target2_end=1",
-            "controller.horizon=1",
-        ],
-    );
+    // A 1 s run: every window within it.
+    let short = [
+        "duration=1",
+        "params.safety_end=1",
+        "params.target1_start=0",
+        "params.target1_end=1",
+        "params.target2_start=0",
+        "params.target2_end=1",
+        "controller.horizon=1",
+    ];
+    let a = load(&text, &short);
+    let b = load(&with_param, &short);
     let (a, b) = (a.unwrap(), b.unwrap());
     let brake = |s: &Scenario| {
         let x = [0.0, 0.0, 0.0, 1.0, 0.5];
@@ -319,19 +307,8 @@ fn expression_models_read_parameters() {
         u
     };
     assert_eq!(brake(&a), brake(&b));
-    let c = load(
-        &with_param,
-        &[
-            "duration=1",
-            "params.safety_end=1",
-            "params.target1_start=0",
-            "params.target1_end=1",
-            "params.target2_start=0",
-            "params.target2_end=1",
-            "controller.horizon=1",
-            "params.stop_gain=3",
-        ],
-    )
-    .unwrap();
+    let mut stronger = short.to_vec();
+    stronger.push("params.stop_gain=3");
+    let c = load(&with_param, &stronger).unwrap();
     assert_ne!(brake(&a), brake(&c));
 }

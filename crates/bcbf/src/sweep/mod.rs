@@ -92,7 +92,7 @@ pub struct Sweep {
     /// Where the scenario came from, for messages.
     scenario_name: String,
     /// The base scenario's task parts, as `(op, interval)`, for the result columns.
-    parts: Vec<crate::spec::Temporal>,
+    parts: Vec<(crate::spec::Temporal, (f64, f64))>,
 }
 
 impl Sweep {
@@ -175,7 +175,12 @@ impl Sweep {
                 ),
             ));
         }
-        let parts = scenario.task.parts().iter().map(|p| p.op).collect();
+        let parts = scenario
+            .task
+            .parts()
+            .iter()
+            .map(|p| (p.op, (p.a, p.b)))
+            .collect();
         Ok(Sweep {
             file,
             vary,
@@ -204,8 +209,8 @@ impl Sweep {
         self.file.runs * self.grid_points()
     }
 
-    /// The kinds of the base scenario's task parts, in order.
-    pub fn part_ops(&self) -> &[crate::spec::Temporal] {
+    /// The base scenario's task parts, in order: kind and window `[a, b]`.
+    pub fn parts(&self) -> &[(crate::spec::Temporal, (f64, f64))] {
         &self.parts
     }
 
