@@ -335,11 +335,10 @@ pub fn plan_from(
     }
     let dt = scenario.settings.dt;
     let steps = crate::sim::step_count(scenario.duration, dt, crate::sim::MAX_STEPS).unwrap_or(1);
-    // Float checked: node_dt and dt are positive and finite (validated), the ratio is clamped
-    // to 1..=steps before the conversion.
-    let per_block = ((options.node_dt / dt)
-        .round()
-        .clamp(1.0, steps.max(1) as f64)) as usize;
+    // node_dt and dt are positive and finite (validated); the ratio is clamped to 1..=steps.
+    let ratio = (options.node_dt / dt).round().clamp(1.0, steps.max(1) as f64);
+    // Float checked: `ratio` is a whole number in 1..=steps.
+    let per_block = ratio as usize;
     let grid = Grid::new(
         start.time,
         scenario.duration,
