@@ -34,11 +34,21 @@ pub struct FallbackCounts {
     pub safety_reduced: usize,
     /// After `qp_infeasible`: no backup's Always rows could be kept; the braking input applied.
     pub brake_input: usize,
+    /// Remaining-task supervisor ([`crate::supervisor`]): the filter's input kept after a new
+    /// certified plan was found for it.
+    pub supervisor_replanned: usize,
+    /// Supervisor: the filter's input moved part of the way towards the committed plan's input.
+    pub supervisor_blended: usize,
+    /// Supervisor: the committed plan's input applied in place of the filter's.
+    pub supervisor_plan_input: usize,
+    /// Supervisor: no certified plan of the remaining task; the filter's input applied
+    /// unsupervised.
+    pub supervisor_no_plan: usize,
 }
 
 impl FallbackCounts {
     /// `(name, count)` pairs in a fixed order.
-    pub fn entries(&self) -> [(&'static str, usize); 9] {
+    pub fn entries(&self) -> [(&'static str, usize); 13] {
         [
             ("qp_infeasible", self.qp_infeasible),
             ("backup_infeasible", self.backup_infeasible),
@@ -49,6 +59,10 @@ impl FallbackCounts {
             ("reach_relaxed", self.reach_relaxed),
             ("safety_reduced", self.safety_reduced),
             ("brake_input", self.brake_input),
+            ("supervisor_replanned", self.supervisor_replanned),
+            ("supervisor_blended", self.supervisor_blended),
+            ("supervisor_plan_input", self.supervisor_plan_input),
+            ("supervisor_no_plan", self.supervisor_no_plan),
         ]
     }
 
@@ -68,5 +82,9 @@ impl FallbackCounts {
         self.reach_relaxed += other.reach_relaxed;
         self.safety_reduced += other.safety_reduced;
         self.brake_input += other.brake_input;
+        self.supervisor_replanned += other.supervisor_replanned;
+        self.supervisor_blended += other.supervisor_blended;
+        self.supervisor_plan_input += other.supervisor_plan_input;
+        self.supervisor_no_plan += other.supervisor_no_plan;
     }
 }

@@ -17,14 +17,15 @@ use crate::backup::{
     EventuallyBackup, FeedbackBackup, MpcBackup, Schedule,
 };
 use crate::barrier::AlwaysSet;
-use crate::dynamics::Plant;
+use crate::dynamics::{Plant, PlantRef};
 use crate::fallback::FallbackCounts;
 use crate::messages::number;
 use crate::settings::{
-    AlwaysRows, Construction, InputBounds, Settings, SettingsError, SolverSettings,
+    AlwaysRows, Construction, InputBounds, Settings, SettingsError, SolverSettings, SupervisorMode,
 };
 use crate::solver::{ActiveSetQp, DenseQpStatus, QpSolver, SolveObserver};
 use crate::spec::{Task, Temporal};
+use crate::supervisor::{Action, Supervisor};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::DMatrix;
@@ -398,8 +399,10 @@ pub struct StepReport {
     pub terminal_h: Vec<(usize, f64)>,
     /// Wall time of the backups and sensitivities.
     pub backup_time: Duration,
-    /// Wall time of building and solving the filter QP.
+    /// Wall time of building and solving the filter QP (and of the supervisor's check).
     pub filter_time: Duration,
+    /// What the remaining-task supervisor did (`None` without one).
+    pub supervisor: Option<Action>,
 }
 
 impl StepReport {
@@ -414,6 +417,7 @@ impl StepReport {
             terminal_h: Vec::new(),
             backup_time: Duration::ZERO,
             filter_time: Duration::ZERO,
+            supervisor: None,
         }
     }
 
@@ -427,6 +431,7 @@ impl StepReport {
         self.terminal_h.clear();
         self.backup_time = Duration::ZERO;
         self.filter_time = Duration::ZERO;
+        self.supervisor = None;
     }
 }
 
@@ -501,6 +506,7 @@ pub struct SafetyFilter {
     /// One backup per Eventually part, MPC or feedback, in task order.
     eventually: Vec<EventuallyBackup>,
     brake: BrakeBackup,
+    supervisor: Option<Supervisor>,
     satisfied: Vec<bool>,
     rows: RowBuilder,
     /// The task-level hand-off: a backup runs only once every Eventually part with an earlier
@@ -659,7 +665,23 @@ impl SafetyFilter {
         let deadlines: Vec<(usize, f64)> =
             eventually.iter().map(|b| (b.part, b.schedule.b)).collect();
         qp.set_relaxation_parts(&deadlines);
+        let supervisor = (settings.supervisor == SupervisorMode::Plan).then(|| {
+            // Until the run's duration is known (set_run_duration), the task's end on the
+            // control grid.
+            let end = task.parts().iter().map(|p| p.b).fold(0.0, f64::max);
+            let duration = (end / settings.dt - 1e-9).ceil().max(1.0) * settings.dt;
+            Supervisor::new(
+                plant,
+                task.clone(),
+                bounds.clone(),
+                settings.solver.clone(),
+                settings.dt,
+                settings.substeps,
+                duration,
+            )
+        });
         Ok(SafetyFilter {
+            supervisor,
             sequential: settings.construction == Construction::Task,
             satisfied: vec![false; task.parts().len()],
             rows: RowBuilder {
@@ -678,6 +700,19 @@ impl SafetyFilter {
             eventually,
             brake,
         })
+    }
+
+    /// The run's duration, which the remaining-task supervisor plans to (by default the task's
+    /// last window end on the control grid); a no-op without a supervisor.
+    pub fn set_run_duration(&mut self, duration: f64) {
+        if let Some(supervisor) = &mut self.supervisor {
+            supervisor.set_duration(duration);
+        }
+    }
+
+    /// The remaining-task supervisor (`None` with `controller.supervisor = "none"`).
+    pub fn supervisor(&self) -> Option<&Supervisor> {
+        self.supervisor.as_ref()
     }
 
     /// The settings.
@@ -833,6 +868,18 @@ impl SafetyFilter {
             report.rows = self.rows.qp.rows();
         }
         self.bounds.clamp(u);
+        if let Some(supervisor) = &mut self.supervisor {
+            let action = supervisor.supervise(&PlantRef(plant), t, x, u);
+            let events = &mut report.events;
+            match action {
+                Action::Replanned => events.supervisor_replanned += 1,
+                Action::Blended(_) => events.supervisor_blended += 1,
+                Action::PlanInput => events.supervisor_plan_input += 1,
+                Action::NoPlan => events.supervisor_no_plan += 1,
+                Action::Idle | Action::Kept => {}
+            }
+            report.supervisor = Some(action);
+        }
         report.filter_time = after_backups.elapsed();
     }
 

@@ -101,4 +101,5 @@ pub mod settings;
 pub mod sim;
 pub mod solver;
 pub mod spec;
+pub mod supervisor;
 pub mod sweep;

@@ -47,6 +47,28 @@ pub enum Construction {
     Paper,
 }
 
+/// Whether the remaining-task supervisor checks the filter's input (`controller.supervisor`;
+/// docs/method.md, "Remaining-task supervisor").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SupervisorMode {
+    /// A certified plan of the whole remaining task is kept and every input is checked against it
+    /// ([`crate::supervisor::Supervisor`]); the default.
+    #[default]
+    Plan,
+    /// No supervisor: the filter's input is applied as the construction computes it.
+    None,
+}
+
+impl SupervisorMode {
+    /// The name in scenario files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            SupervisorMode::Plan => "plan",
+            SupervisorMode::None => "none",
+        }
+    }
+}
+
 impl Construction {
     /// The name in scenario files.
     pub fn name(&self) -> &'static str {
@@ -268,6 +290,9 @@ pub struct Settings {
     /// trajectory between nodes (default 0.05, in the units of the predicates' `h`; ignored by the
     /// paper's construction).
     pub always_margin: f64,
+    /// The remaining-task supervisor (default [`SupervisorMode::Plan`]; scenario files default to
+    /// `none` under the paper's construction).
+    pub supervisor: SupervisorMode,
 }
 
 impl Settings {
@@ -295,6 +320,7 @@ impl Settings {
             solver: SolverSettings::default(),
             construction: Construction::Task,
             always_margin: 0.05,
+            supervisor: SupervisorMode::Plan,
         }
     }
 

@@ -217,6 +217,86 @@ pub trait Plant: Dynamics {
     }
 }
 
+/// A reference to any plant, sized, so that a generic `&P` (`P: ?Sized`) can be passed where
+/// `&dyn Plant` is wanted: every method delegates.
+pub(crate) struct PlantRef<'a, P: ?Sized>(pub &'a P);
+
+impl<P: Plant + ?Sized> Dynamics for PlantRef<'_, P> {
+    fn drift(&self, x: &[f64], out: &mut [f64]) {
+        self.0.drift(x, out)
+    }
+    fn input_matrix(&self, x: &[f64], out: &mut DMatrix<f64>) {
+        self.0.input_matrix(x, out)
+    }
+    fn vector_field(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
+        self.0.vector_field(x, u, out)
+    }
+    fn step(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
+        self.0.step(x, u, dt, out)
+    }
+    fn step_jacobians(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        dt: f64,
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+    ) {
+        self.0.step_jacobians(x, u, dt, a, b)
+    }
+    fn step_length_derivative(&self, x: &[f64], u: &[f64], dt: f64, out: &mut [f64]) {
+        self.0.step_length_derivative(x, u, dt, out)
+    }
+    fn dims(&self) -> Option<(usize, usize)> {
+        self.0.dims()
+    }
+    fn is_linear(&self) -> bool {
+        self.0.is_linear()
+    }
+    fn vector_field_jacobians(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+    ) -> bool {
+        self.0.vector_field_jacobians(x, u, a, b)
+    }
+}
+
+impl<P: Plant + ?Sized> Plant for PlantRef<'_, P> {
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+    fn space(&self) -> &StateSpace {
+        self.0.space()
+    }
+    fn braking(&self) -> Option<&dyn BrakingPolicy> {
+        self.0.braking()
+    }
+    fn goal(&self) -> Option<&dyn GoalPolicy> {
+        self.0.goal()
+    }
+    fn state_names(&self) -> &[String] {
+        self.0.state_names()
+    }
+    fn input_names(&self) -> &[String] {
+        self.0.input_names()
+    }
+    fn position(&self) -> &[usize] {
+        self.0.position()
+    }
+    fn velocity(&self) -> Option<&[usize]> {
+        self.0.velocity()
+    }
+    fn state_dim(&self) -> usize {
+        self.0.state_dim()
+    }
+    fn input_dim(&self) -> usize {
+        self.0.input_dim()
+    }
+}
+
 /// One classical Runge–Kutta step of `ẋ = f(x) + g(x) u` with `u` held; `work` needs `5n` entries.
 pub fn rk4_step<P: Dynamics + ?Sized>(
     plant: &P,

@@ -322,9 +322,52 @@ pub fn plan_from(
     options: &PlanOptions,
     warm: Option<&Plan>,
 ) -> Result<PlanOutcome, PlanError> {
+    let problem = Problem {
+        plant: scenario.plant.as_ref(),
+        model_kind: Some(&scenario.file.model.kind),
+        task: &scenario.task,
+        bounds: &scenario.bounds,
+        dt: scenario.settings.dt,
+        substeps: scenario.settings.substeps,
+        duration: scenario.duration,
+        solver: &scenario.settings.solver,
+    };
+    plan_problem(&problem, start, options, warm)
+}
+
+/// What the planner plans for, without a [`Scenario`]: the plant, the task, the input bounds and
+/// the run's sampling (the online supervisor, [`crate::supervisor`], plans from this).
+#[derive(Clone, Copy)]
+pub struct Problem<'a> {
+    /// The plant.
+    pub plant: &'a dyn Plant,
+    /// The model's kind as scenario files name it (`double_integrator`, …), for the
+    /// reachability proofs; `None` skips them.
+    pub model_kind: Option<&'a str>,
+    /// The whole task (parts reached or ended are left out from a later start).
+    pub task: &'a Task,
+    /// The input bounds.
+    pub bounds: &'a crate::settings::InputBounds,
+    /// The control period.
+    pub dt: f64,
+    /// Integration (and monitor) substeps per control period.
+    pub substeps: usize,
+    /// The run's end time.
+    pub duration: f64,
+    /// The conic solver's settings.
+    pub solver: &'a crate::settings::SolverSettings,
+}
+
+/// [`plan_from`] for a [`Problem`].
+pub fn plan_problem(
+    problem: &Problem<'_>,
+    start: &Start,
+    options: &PlanOptions,
+    warm: Option<&Plan>,
+) -> Result<PlanOutcome, PlanError> {
     let started = Instant::now();
     options.validate()?;
-    let plant = scenario.plant.as_ref();
+    let plant = problem.plant;
     let n = plant.state_dim();
     if start.state.len() != n || start.state.iter().any(|v| !v.is_finite()) {
         return Err(PlanError::Start(format!(
@@ -333,21 +376,23 @@ pub fn plan_from(
             start.state
         )));
     }
-    let dt = scenario.settings.dt;
-    let steps = crate::sim::step_count(scenario.duration, dt, crate::sim::MAX_STEPS).unwrap_or(1);
+    let dt = problem.dt;
+    let steps = crate::sim::step_count(problem.duration, dt, crate::sim::MAX_STEPS).unwrap_or(1);
     // node_dt and dt are positive and finite (validated); the ratio is clamped to 1..=steps.
-    let ratio = (options.node_dt / dt).round().clamp(1.0, steps.max(1) as f64);
+    let ratio = (options.node_dt / dt)
+        .round()
+        .clamp(1.0, steps.max(1) as f64);
     // Float checked: `ratio` is a whole number in 1..=steps.
     let per_block = ratio as usize;
     let grid = Grid::new(
         start.time,
-        scenario.duration,
+        problem.duration,
         dt,
-        scenario.settings.substeps,
+        problem.substeps,
         per_block,
     )
     .map_err(PlanError::Start)?;
-    let (task, kept) = open_task(&scenario.task, start, options.safety_only)?;
+    let (task, kept) = open_task(problem.task, start, options.safety_only)?;
     let mut outcome = PlanOutcome {
         status: PlanStatus::NotFound,
         task: task.clone(),
@@ -363,18 +408,20 @@ pub fn plan_from(
             ..PlanStats::default()
         },
     };
-    let skip: Vec<bool> = (0..scenario.task.parts().len())
+    let skip: Vec<bool> = (0..problem.task.parts().len())
         .map(|k| !kept.contains(&k))
         .collect();
-    let bounds = (&scenario.bounds.lower[..], &scenario.bounds.upper[..]);
-    if let Some(proof) = proof::prove(
-        &scenario.file.model.kind,
-        plant,
-        scenario.task.parts(),
-        &skip,
-        (start.time, &start.state),
-        bounds,
-    ) {
+    let bounds = (&problem.bounds.lower[..], &problem.bounds.upper[..]);
+    if let Some(proof) = problem.model_kind.and_then(|kind| {
+        proof::prove(
+            kind,
+            plant,
+            problem.task.parts(),
+            &skip,
+            (start.time, &start.state),
+            bounds,
+        )
+    }) {
         outcome.status = PlanStatus::Infeasible;
         outcome.infeasibility = Some(proof);
         outcome.stats.elapsed = started.elapsed();
@@ -386,11 +433,11 @@ pub fn plan_from(
         plant,
         &grid,
         &start.state,
-        &scenario.bounds,
+        problem.bounds,
         parts,
-        &scenario.settings.solver,
+        problem.solver,
     );
-    let guess = initial_guess(plant, &grid, &start.state, &scenario.bounds, warm);
+    let guess = initial_guess(plant, &grid, &start.state, problem.bounds, warm);
     let search = Search {
         task: &task,
         options,

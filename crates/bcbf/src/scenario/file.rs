@@ -296,6 +296,10 @@ pub struct ControllerFile {
     pub construction: String,
     /// Margin on the Always set (task-level construction).
     pub always_margin: f64,
+    /// `plan` (the remaining-task supervisor) or `none`; unset: `plan` under the task-level
+    /// construction, `none` under the paper's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub supervisor: Option<String>,
 }
 
 /// `[controller.solver]`, mirroring [`SolverSettings`].
@@ -357,6 +361,7 @@ impl Default for ControllerFile {
             solver: SolverFile::default(),
             construction: s.construction.name().into(),
             always_margin: s.always_margin,
+            supervisor: None,
         }
     }
 }

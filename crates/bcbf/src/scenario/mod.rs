@@ -185,12 +185,14 @@ impl Scenario {
 
     /// A safety filter for this scenario's plant, task, settings and input bounds.
     pub fn filter(&self) -> Result<crate::filter::SafetyFilter, crate::filter::FilterError> {
-        crate::filter::SafetyFilter::new(
+        let mut filter = crate::filter::SafetyFilter::new(
             self.plant.as_ref(),
             self.task.clone(),
             self.settings.clone(),
             self.bounds.clone(),
-        )
+        )?;
+        filter.set_run_duration(self.duration);
+        Ok(filter)
     }
 
     /// This scenario's closed loop with `filter` (from [`Scenario::filter`]): its reference, from
@@ -530,6 +532,18 @@ fn settings_from(
             })
         }
     };
+    let supervisor = match (c.supervisor.as_deref(), construction) {
+        (None, Construction::Paper) | (Some("none"), _) => crate::settings::SupervisorMode::None,
+        (None, Construction::Task) | (Some("plan"), _) => crate::settings::SupervisorMode::Plan,
+        (Some(other), _) => {
+            return Err(crate::settings::SettingsError {
+                field: "controller.supervisor".into(),
+                message: format!(
+                    "must be `plan` (the remaining-task supervisor) or `none`, got `{other}`"
+                ),
+            })
+        }
+    };
     let settings = Settings {
         dt: c.dt,
         horizon: c.horizon,
@@ -552,6 +566,7 @@ fn settings_from(
         solver: solver_settings_from(&c.solver)?,
         construction,
         always_margin: c.always_margin,
+        supervisor,
     };
     settings.validate(m)?;
     Ok(settings)

@@ -1,0 +1,568 @@
+//! The remaining-task supervisor (docs/method.md, "Remaining-task supervisor").
+//!
+//! The backups of the construction guarantee one Eventually part at a time; none of them sees the
+//! whole remaining task, so the filter can enter target `i` in a state from which target `i + 1`
+//! is out of reach, or lose a plan it cannot find again. The supervisor closes that gap the way a
+//! backup closes it for one part, with a backup for the *whole remaining task*: it keeps a
+//! **committed plan**, an input for every control step to the run's end whose rollout through the
+//! model, sampled exactly as [`crate::sim::simulate_with`] samples a run, meets every part still
+//! open (every Always part, every Eventually part not yet reached). Each step it checks the
+//! filter's input `u_f`:
+//!
+//! 1. `u_f` followed by the committed plan (each later input corrected by a tracking gain towards
+//!    the plan's states) is rolled out and judged with the monitor's semantics; if it meets the
+//!    remaining task, `u_f` is applied and that rollout becomes the committed plan;
+//! 2. else, at most once every [`Supervisor::REPLAN_EVERY`] steps, the planner
+//!    ([`crate::plan::plan_problem`], warm-started from the committed plan) looks for a new plan
+//!    from the state `u_f` leads to; a certified one makes `u_f` acceptable (counted as
+//!    `supervisor_replanned`);
+//! 3. else `u_c + λ (u_f − u_c)` is tried for λ = ½, ¼ (`supervisor_blended`), `u_c` the
+//!    committed plan's input;
+//! 4. else `u_c` itself is applied (`supervisor_plan_input`): it meets the remaining task by
+//!    construction when the state is the one the plan predicted.
+//!
+//! So, for a plant that is the model, once a certified plan is committed the run meets every part
+//! still open at that moment, whatever the filter does (recursive feasibility of the remaining
+//! task). When no certified plan of the whole remaining task is found, one of its Always parts
+//! alone is kept the same way (safety before liveness); when none is, the filter's input is
+//! applied unsupervised (`supervisor_no_plan`) and a plan is looked for again later.
+
+use crate::dynamics::Plant;
+use crate::plan::{plan_problem, Plan, PlanOptions, PlanStatus, Problem, Start};
+use crate::settings::{InputBounds, SolverSettings};
+use crate::spec::{Task, Temporal};
+use nalgebra::DMatrix;
+
+/// The monitor's time tolerance at a window's ends.
+const TIME_EPS: f64 = 1e-9;
+
+/// What the supervisor did at one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action {
+    /// Nothing to supervise (no part open, or past the run's end).
+    Idle,
+    /// The filter's input kept: the remaining task stays certified with it.
+    Kept,
+    /// The filter's input kept after a new certified plan was found for it.
+    Replanned,
+    /// The filter's input moved towards the committed plan's; `λ` of the difference kept.
+    Blended(f64),
+    /// The committed plan's input applied.
+    PlanInput,
+    /// No certified plan: the filter's input applied unsupervised.
+    NoPlan,
+}
+
+/// What the committed plan guarantees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    /// Every part still open.
+    Task,
+    /// The Always parts alone (no plan of the whole remaining task was found).
+    Safety,
+}
+
+/// A plan on the run's control grid: inputs of steps `s..`, states at instants `s..=steps`.
+#[derive(Debug, Clone)]
+struct Track {
+    inputs: Vec<f64>,
+    states: Vec<f64>,
+}
+
+impl Track {
+    fn new(steps: usize, n: usize, m: usize) -> Self {
+        Track {
+            inputs: vec![0.0; steps * m],
+            states: vec![0.0; (steps + 1) * n],
+        }
+    }
+}
+
+/// The remaining-task supervisor of one run (see the module docs).
+pub struct Supervisor {
+    task: Task,
+    bounds: InputBounds,
+    solver: SolverSettings,
+    dt: f64,
+    substeps: usize,
+    duration: f64,
+    steps: usize,
+    n: usize,
+    m: usize,
+    /// Tracking gain `u = u_plan + K (x − x_plan)` (`m × n`) for linear plants; `None` otherwise.
+    gain: Option<DMatrix<f64>>,
+    options: PlanOptions,
+    reached: Vec<bool>,
+    committed: Track,
+    candidate: Track,
+    fresh: Track,
+    /// The committed plan covers steps `from..` (`None`: no plan).
+    from: Option<usize>,
+    level: Level,
+    last_attempt: Option<usize>,
+    /// Plans searched from a state of the run (not counting those after a candidate input).
+    searched: usize,
+    /// Eventually parts the candidate reaches within its first control step.
+    first_reach: Vec<bool>,
+    committed_reach: Vec<bool>,
+    closed: Vec<bool>,
+    x: Vec<f64>,
+    next: Vec<f64>,
+    first: Vec<f64>,
+    u_plan: Vec<f64>,
+}
+
+impl Supervisor {
+    /// Most steps between two searches for a new plan for the filter's input.
+    pub const REPLAN_EVERY: usize = 5;
+
+    /// A supervisor for `task` on `plant`, for a run of `duration` seconds sampled at `dt` with
+    /// `substeps` integration steps per period.
+    pub fn new<P: Plant + ?Sized>(
+        plant: &P,
+        task: Task,
+        bounds: InputBounds,
+        solver: SolverSettings,
+        dt: f64,
+        substeps: usize,
+        duration: f64,
+    ) -> Self {
+        let (n, m) = (plant.state_dim(), plant.input_dim());
+        let steps = crate::sim::step_count(duration, dt, crate::sim::MAX_STEPS).unwrap_or(0);
+        let parts = task.parts().len();
+        Supervisor {
+            gain: plant
+                .is_linear()
+                .then(|| tracking_gain(plant, dt, substeps))
+                .flatten(),
+            task,
+            bounds,
+            solver,
+            dt,
+            substeps: substeps.max(1),
+            duration,
+            steps,
+            n,
+            m,
+            options: PlanOptions {
+                margins: vec![0.01, 0.03],
+                max_iterations: 12,
+                max_initializations: 2,
+                ..PlanOptions::default()
+            },
+            reached: vec![false; parts],
+            committed: Track::new(steps, n, m),
+            candidate: Track::new(steps, n, m),
+            fresh: Track::new(steps, n, m),
+            from: None,
+            level: Level::Task,
+            last_attempt: None,
+            searched: 0,
+            first_reach: vec![false; parts],
+            committed_reach: vec![false; parts],
+            closed: vec![false; parts],
+            x: vec![0.0; n],
+            next: vec![0.0; n],
+            first: vec![0.0; m],
+            u_plan: vec![0.0; m],
+        }
+    }
+
+    /// The run's duration (the supervisor plans to its end, sampled as the run is).
+    pub fn set_duration(&mut self, duration: f64) {
+        let steps = crate::sim::step_count(duration, self.dt, crate::sim::MAX_STEPS).unwrap_or(0);
+        self.duration = duration;
+        self.steps = steps;
+        for track in [&mut self.committed, &mut self.candidate, &mut self.fresh] {
+            *track = Track::new(steps, self.n, self.m);
+        }
+        self.reset();
+    }
+
+    /// What the committed plan guarantees (`None`: no plan).
+    pub fn level(&self) -> Option<Level> {
+        self.from.map(|_| self.level)
+    }
+
+    /// Forgets the committed plan and the parts reached (a new run).
+    pub fn reset(&mut self) {
+        self.from = None;
+        self.level = Level::Task;
+        self.last_attempt = None;
+        self.searched = 0;
+        self.reached.iter_mut().for_each(|r| *r = false);
+    }
+
+    /// Checks the filter's input `u` at time `t` and state `x`, and changes it if the remaining
+    /// task needs it (see the module docs).
+    pub fn supervise(&mut self, plant: &dyn Plant, t: f64, x: &[f64], u: &mut [f64]) -> Action {
+        let Some(s) = self.step_index(t) else {
+            return Action::Idle;
+        };
+        // The parts the last accepted input reached on its way here (when the state is the one
+        // it predicted), and those reached at this instant.
+        if self.from == Some(s) && self.on_plan(s, x) {
+            for (r, &c) in self.reached.iter_mut().zip(&self.committed_reach) {
+                *r |= c;
+            }
+        }
+        for (k, part) in self.task.parts().iter().enumerate() {
+            if part.op == Temporal::Eventually
+                && t >= part.a - TIME_EPS
+                && t <= part.b + TIME_EPS
+                && part.formula.value(x) >= 0.0
+            {
+                self.reached[k] = true;
+            }
+        }
+        if !self.any_open(t) {
+            return Action::Idle;
+        }
+        if self.from != Some(s) {
+            self.from = None;
+            if !self.may_search(s) || !self.plan_here(plant, s, x) {
+                return Action::NoPlan;
+            }
+        }
+        // 1. The filter's input, the committed plan after it.
+        self.first.copy_from_slice(u);
+        if self.judge(plant, s, x, false) {
+            self.accept(s);
+            return Action::Kept;
+        }
+        // 2. A new plan after the filter's input.
+        if self.may_search(s) {
+            self.last_attempt = Some(s);
+            if s + 1 < self.steps
+                && self.plan_after_first(plant, s, x)
+                && self.judge(plant, s, x, true)
+            {
+                self.accept(s);
+                return Action::Replanned;
+            }
+        }
+        // 3. Part of the way towards the plan's input.
+        self.plan_input(s, x);
+        for lambda in [0.5, 0.25] {
+            for ((f, &p), &uf) in self.first.iter_mut().zip(&self.u_plan).zip(u.iter()) {
+                *f = p + lambda * (uf - p);
+            }
+            self.bounds.clamp(&mut self.first);
+            if self.judge(plant, s, x, false) {
+                self.accept(s);
+                u.copy_from_slice(&self.first);
+                return Action::Blended(lambda);
+            }
+        }
+        // 4. The plan's own input.
+        self.first.copy_from_slice(&self.u_plan);
+        if self.judge(plant, s, x, false) {
+            self.accept(s);
+            u.copy_from_slice(&self.first);
+            return Action::PlanInput;
+        }
+        // The state left the plan (a plant unlike the model, a disturbance): a plan from here.
+        if self.plan_here(plant, s, x) {
+            self.first
+                .copy_from_slice(&self.committed.inputs[s * self.m..(s + 1) * self.m]);
+            if self.judge(plant, s, x, false) {
+                self.accept(s);
+                u.copy_from_slice(&self.first);
+                return Action::PlanInput;
+            }
+        }
+        self.from = None;
+        Action::NoPlan
+    }
+
+    /// The control step of `t`, if it is one of the run's.
+    fn step_index(&self, t: f64) -> Option<usize> {
+        let s = (t / self.dt).round();
+        if !(s.is_finite() && s >= 0.0) {
+            return None;
+        }
+        // Float checked: finite, non-negative, a whole number.
+        let s = s as usize;
+        (s < self.steps).then_some(s)
+    }
+
+    /// Whether `x` is the committed plan's state at step `s`.
+    fn on_plan(&self, s: usize, x: &[f64]) -> bool {
+        let planned = &self.committed.states[s * self.n..(s + 1) * self.n];
+        planned
+            .iter()
+            .zip(x)
+            .all(|(p, v)| (p - v).abs() <= 1e-9 * (1.0 + p.abs()))
+    }
+
+    /// Whether some part is still open at `t` for the current level.
+    fn any_open(&self, t: f64) -> bool {
+        self.task.parts().iter().enumerate().any(|(k, part)| {
+            part.b + TIME_EPS >= t
+                && match part.op {
+                    Temporal::Always => true,
+                    Temporal::Eventually => !self.reached[k],
+                }
+        })
+    }
+
+    fn may_search(&self, s: usize) -> bool {
+        self.last_attempt
+            .is_none_or(|last| s >= last + Self::REPLAN_EVERY || s < last)
+    }
+
+    /// The committed plan's input at step `s`, corrected towards its state.
+    fn plan_input(&mut self, s: usize, x: &[f64]) {
+        let (n, m) = (self.n, self.m);
+        self.u_plan
+            .copy_from_slice(&self.committed.inputs[s * m..(s + 1) * m]);
+        if let Some(k) = &self.gain {
+            let planned = &self.committed.states[s * n..(s + 1) * n];
+            for i in 0..m {
+                self.u_plan[i] += (0..n).map(|j| k[(i, j)] * (x[j] - planned[j])).sum::<f64>();
+            }
+        }
+        self.bounds.clamp(&mut self.u_plan);
+    }
+
+    fn accept(&mut self, s: usize) {
+        std::mem::swap(&mut self.committed, &mut self.candidate);
+        self.committed_reach.copy_from_slice(&self.first_reach);
+        self.from = Some(s + 1);
+    }
+
+    /// The planner's problem for this run.
+    fn problem<'a>(&'a self, plant: &'a dyn Plant) -> Problem<'a> {
+        Problem {
+            plant,
+            model_kind: None,
+            task: &self.task,
+            bounds: &self.bounds,
+            dt: self.dt,
+            substeps: self.substeps,
+            duration: self.duration,
+            solver: &self.solver,
+        }
+    }
+
+    /// The start of a plan at step `s` from `x`.
+    fn start(&self, s: usize, x: &[f64]) -> Start {
+        Start {
+            time: s as f64 * self.dt,
+            state: x.to_vec(),
+            reached: (0..self.reached.len())
+                .filter(|&k| self.reached[k])
+                .collect(),
+        }
+    }
+
+    /// The committed plan as a warm start from step `s` on.
+    fn warm(&self, s: usize) -> Option<Plan> {
+        let from = self.from?.min(s);
+        let m = self.m;
+        Some(Plan {
+            step_times: (from..self.steps).map(|k| k as f64 * self.dt).collect(),
+            inputs: self.committed.inputs[from * m..].to_vec(),
+            sample_times: Vec::new(),
+            samples: Vec::new(),
+            steps_per_block: 1,
+        })
+    }
+
+    /// Runs the planner from step `s` at `x`; a certified plan is written into `fresh` from step
+    /// `s` on. Tries the whole remaining task, then, if `lowest` is [`Level::Safety`], its Always
+    /// parts alone. `options` replaces the online search's limits.
+    fn search(
+        &mut self,
+        plant: &dyn Plant,
+        s: usize,
+        x: &[f64],
+        lowest: Level,
+        options: Option<&PlanOptions>,
+    ) -> Option<Level> {
+        let start = self.start(s, x);
+        let warm = self.warm(s);
+        let levels: &[Level] = match lowest {
+            Level::Task => &[Level::Task],
+            Level::Safety => &[Level::Task, Level::Safety],
+        };
+        for &level in levels {
+            let options = options
+                .unwrap_or(&self.options)
+                .clone()
+                .with_safety_only(level == Level::Safety);
+            let Ok(outcome) = plan_problem(&self.problem(plant), &start, &options, warm.as_ref())
+            else {
+                continue;
+            };
+            if outcome.status != PlanStatus::Certified {
+                continue;
+            }
+            let Some(plan) = outcome.plan else { continue };
+            let (n, m) = (self.n, self.m);
+            let count = plan.step_times.len();
+            if s + count != self.steps || plan.inputs.len() != count * m {
+                continue;
+            }
+            self.fresh.inputs[s * m..].copy_from_slice(&plan.inputs);
+            for k in 0..=count {
+                let sample = k * self.substeps;
+                if let Some(state) = plan.samples.get(sample * n..(sample + 1) * n) {
+                    self.fresh.states[(s + k) * n..(s + k + 1) * n].copy_from_slice(state);
+                }
+            }
+            return Some(level);
+        }
+        None
+    }
+
+    /// A plan from step `s` at `x` becomes the committed plan.
+    fn plan_here(&mut self, plant: &dyn Plant, s: usize, x: &[f64]) -> bool {
+        self.last_attempt = Some(s);
+        // The run's first plan gets the planner's whole search; later ones its online limits.
+        let full = (self.searched == 0).then(PlanOptions::default);
+        self.searched += 1;
+        match self.search(plant, s, x, Level::Safety, full.as_ref()) {
+            Some(level) => {
+                std::mem::swap(&mut self.committed, &mut self.fresh);
+                self.level = level;
+                self.from = Some(s);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// A plan from the state the candidate first input leads to (into `fresh`, from step `s + 1`),
+    /// at the level already held.
+    fn plan_after_first(&mut self, plant: &dyn Plant, s: usize, x: &[f64]) -> bool {
+        self.x.copy_from_slice(x);
+        let t = s as f64 * self.dt;
+        let sub = self.dt.min(self.duration - t) / self.substeps as f64;
+        for _ in 0..self.substeps {
+            plant.step(&self.x, &self.first, sub, &mut self.next);
+            std::mem::swap(&mut self.x, &mut self.next);
+        }
+        let next = self.x.clone();
+        let level = self.level;
+        self.search(plant, s + 1, &next, level, None) == Some(level)
+    }
+
+    /// Rolls out the candidate (`first` at step `s`, then the committed plan, or the `fresh` one,
+    /// each input corrected by the tracking gain) from `x`, into `candidate`, and judges the parts
+    /// still open with the monitor's semantics on every sample after `t`.
+    fn judge(&mut self, plant: &dyn Plant, s: usize, x: &[f64], fresh: bool) -> bool {
+        let (n, m) = (self.n, self.m);
+        let parts = self.task.parts();
+        for (k, part) in parts.iter().enumerate() {
+            self.closed[k] = match part.op {
+                Temporal::Always => false,
+                Temporal::Eventually => self.reached[k] || self.level == Level::Safety,
+            };
+            self.first_reach[k] = false;
+        }
+        let base = if fresh { &self.fresh } else { &self.committed };
+        let cand = &mut self.candidate;
+        cand.states[s * n..(s + 1) * n].copy_from_slice(x);
+        self.x.copy_from_slice(x);
+        for k in s..self.steps {
+            let u = &mut cand.inputs[k * m..(k + 1) * m];
+            if k == s {
+                u.copy_from_slice(&self.first);
+            } else {
+                u.copy_from_slice(&base.inputs[k * m..(k + 1) * m]);
+                if let Some(gain) = &self.gain {
+                    let planned = &base.states[k * n..(k + 1) * n];
+                    for (i, ui) in u.iter_mut().enumerate() {
+                        *ui += (0..n)
+                            .map(|j| gain[(i, j)] * (self.x[j] - planned[j]))
+                            .sum::<f64>();
+                    }
+                    self.bounds.clamp(u);
+                }
+            }
+            let t = k as f64 * self.dt;
+            let h = self.dt.min(self.duration - t);
+            let sub = h / self.substeps as f64;
+            for j in 0..self.substeps {
+                plant.step(&self.x, u, sub, &mut self.next);
+                std::mem::swap(&mut self.x, &mut self.next);
+                let ts = if j + 1 == self.substeps {
+                    t + h
+                } else {
+                    t + (j + 1) as f64 * sub
+                };
+                let mut open = false;
+                for (p, part) in parts.iter().enumerate() {
+                    if self.closed[p] {
+                        continue;
+                    }
+                    if ts > part.b + TIME_EPS {
+                        if part.op == Temporal::Eventually {
+                            return false;
+                        }
+                        self.closed[p] = true;
+                        continue;
+                    }
+                    open = true;
+                    if ts < part.a - TIME_EPS {
+                        continue;
+                    }
+                    let value = part.formula.value(&self.x);
+                    match part.op {
+                        Temporal::Always if value < 0.0 => return false,
+                        Temporal::Eventually if value >= 0.0 => {
+                            self.closed[p] = true;
+                            if k == s {
+                                self.first_reach[p] = true;
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+                if !open {
+                    // Nothing left to judge: the rest of the plan is free.
+                    let rest = (k + 1) * m;
+                    cand.inputs[rest..].copy_from_slice(&base.inputs[rest..]);
+                    cand.states[(k + 1) * n..(k + 2) * n].copy_from_slice(&self.x);
+                    return true;
+                }
+            }
+            cand.states[(k + 1) * n..(k + 2) * n].copy_from_slice(&self.x);
+        }
+        parts
+            .iter()
+            .zip(&self.closed)
+            .all(|(p, &c)| c || p.op == Temporal::Always)
+    }
+}
+
+/// A discrete LQR gain `K` (`m × n`, `u = −K x` stabilizing; returned negated, so that
+/// `u_plan + K (x − x_plan)` tracks) for the linear plant over one control period, `Q = I`,
+/// `R = 0.1 I`, from the Riccati recursion run to convergence; `None` if it does not converge.
+fn tracking_gain<P: Plant + ?Sized>(plant: &P, dt: f64, substeps: usize) -> Option<DMatrix<f64>> {
+    let (n, m) = (plant.state_dim(), plant.input_dim());
+    let substeps = substeps.max(1);
+    let (x, u) = (vec![0.0; n], vec![0.0; m]);
+    let (mut a_sub, mut b_sub) = (DMatrix::zeros(n, n), DMatrix::zeros(n, m));
+    plant.step_jacobians(&x, &u, dt / substeps as f64, &mut a_sub, &mut b_sub);
+    let (mut a, mut b) = (DMatrix::identity(n, n), DMatrix::zeros(n, m));
+    for _ in 0..substeps {
+        b = &a_sub * &b + &b_sub;
+        a = &a_sub * &a;
+    }
+    let q = DMatrix::<f64>::identity(n, n);
+    let r = DMatrix::<f64>::identity(m, m) * 0.1;
+    let mut p = q.clone();
+    for _ in 0..20_000 {
+        let bt_p = b.transpose() * &p;
+        let gain = (&r + &bt_p * &b).lu().solve(&(&bt_p * &a))?;
+        let next = &q + a.transpose() * &p * &a - a.transpose() * &p * &b * &gain;
+        let change = (&next - &p).abs().max();
+        p = next;
+        if change <= 1e-10 * (1.0 + p.abs().max()) {
+            return Some(-gain);
+        }
+    }
+    None
+}
