@@ -783,9 +783,12 @@ fn feedback_backups_run_the_paper_scenario() {
     assert_eq!(o.status.code(), Some(0), "stderr: {}", stderr(&o));
     let s = summary(&dir);
     assert_eq!(s["satisfied"], true);
+    // The filter's own events (the supervisor may still steer towards its plan).
     let fallbacks = s["fallbacks"].as_object().unwrap();
     assert!(
-        fallbacks.values().all(|v| v.as_u64() == Some(0)),
+        fallbacks
+            .iter()
+            .all(|(k, v)| k.starts_with("supervisor_") || v.as_u64() == Some(0)),
         "{fallbacks:?}"
     );
     let steps = std::fs::read_to_string(dir.join("steps.csv")).unwrap();

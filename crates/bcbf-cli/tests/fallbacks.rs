@@ -15,6 +15,9 @@ fn run(scenario: &str) -> String {
         .args([
             "run",
             file.to_str().unwrap(),
+            // The filter's own fallbacks (the supervisor's events are counted the same way).
+            "--set",
+            "controller.supervisor=\"none\"",
             "--no-plots",
             "--out",
             out.to_str().unwrap(),

@@ -61,7 +61,7 @@ fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
 /// returns the allocations of the steps after the first `warm_up`.
 fn closed_loop_allocations(task: Task, warm_up: usize, steps: usize) -> (usize, usize) {
     let plant = DoubleIntegrator::planar();
-    let settings = Settings::defaults(2);
+    let settings = filter_only();
     let dt = settings.dt;
     let mut filter =
         SafetyFilter::new(&plant, task, settings, InputBounds::symmetric(2, 5.0)).unwrap();
@@ -148,7 +148,7 @@ fn step_into_loop(
 fn feedback_backup_path_allocates_nothing() {
     let settings = Settings {
         feedback_parts: vec![2, 3],
-        ..Settings::defaults(2)
+        ..filter_only()
     };
     let (mut total, mut backup_steps) = (0, 0);
     step_into_loop(settings, |step, n, report, _| {
@@ -176,7 +176,7 @@ fn mpc_backup_path_allocates_nothing_after_set_up() {
     // Hand-overs happen only inside `step_into`, so the count after the previous step is the one
     // before this step.
     let mut handovers = 0;
-    step_into_loop(Settings::defaults(2), |step, n, report, filter| {
+    step_into_loop(filter_only(), |step, n, report, filter| {
         let now: Vec<usize> = report.backups.iter().map(|b| b.0).collect();
         let set_up = now.iter().any(|part| !parts.contains(part));
         let handed_over = handovers_of(filter) > handovers;
@@ -204,4 +204,13 @@ fn handovers_of(filter: &SafetyFilter) -> usize {
         .filter_map(|b| b.as_mpc())
         .map(|mpc| mpc.program().counters().handed_over)
         .sum()
+}
+
+/// The defaults without the remaining-task supervisor: these tests check the filter's own rows
+/// and steps (tests/supervisor.rs checks the supervisor).
+fn filter_only() -> Settings {
+    Settings {
+        supervisor: bcbf::settings::SupervisorMode::None,
+        ..Settings::defaults(2)
+    }
 }

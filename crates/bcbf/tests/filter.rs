@@ -598,7 +598,7 @@ fn window_opening_mid_horizon_rows_hold() {
         .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
         .build()
         .unwrap();
-    let settings = Settings::defaults(2);
+    let settings = filter_only();
     let mut filter =
         SafetyFilter::new(&plant, task, settings, InputBounds::symmetric(2, 5.0)).unwrap();
     let reference = Sinusoid::paper();
@@ -630,7 +630,7 @@ fn always_row_kinds_name_the_plan_node() {
     let mut filter = SafetyFilter::new(
         &plant,
         task,
-        Settings::defaults(2),
+        filter_only(),
         InputBounds::symmetric(2, 5.0),
     )
     .unwrap();
@@ -653,7 +653,7 @@ fn always_row_kinds_name_the_plan_node() {
 #[test]
 fn filter_steps_satisfy_every_row_along_the_paper_run() {
     let plant = DoubleIntegrator::planar();
-    let settings = Settings::defaults(2);
+    let settings = filter_only();
     let dt = settings.dt;
     let mut filter = paper_filter(&plant, settings);
     let reference = Sinusoid::paper();
@@ -680,7 +680,7 @@ fn feedback_backup_rows_hold_along_the_paper_run() {
     let plant = DoubleIntegrator::planar();
     let settings = Settings {
         feedback_parts: vec![2, 3],
-        ..Settings::defaults(2)
+        ..filter_only()
     };
     let dt = settings.dt;
     let mut filter = paper_filter(&plant, settings);
@@ -715,7 +715,7 @@ fn feedback_backup_rows_hold_along_the_paper_run() {
 #[test]
 fn stage_zero_rows_hold() {
     let plant = DoubleIntegrator::planar();
-    let mut settings = Settings::defaults(2);
+    let mut settings = filter_only();
     settings.always_rows = AlwaysRows::StageZero;
     let mut filter = paper_filter(&plant, settings);
     let reference = Sinusoid::paper();
@@ -742,7 +742,7 @@ proptest! {
         let x = [px, py, vx, vy];
         prop_assume!((px - 5.0).hypot(py - 2.0) > 1.6);
         let plant = DoubleIntegrator::planar();
-        let mut filter = paper_filter(&plant, Settings::defaults(2));
+        let mut filter = paper_filter(&plant, filter_only());
         check_step(&plant, &mut filter, t, &x, r.as_slice());
     }
 
@@ -755,8 +755,17 @@ proptest! {
         let x = [px, py, vx, vy];
         prop_assume!((px - 5.0).hypot(py - 2.0) > 1.6);
         let plant = DoubleIntegrator::planar();
-        let settings = Settings { feedback_parts: vec![2, 3], ..Settings::defaults(2) };
+        let settings = Settings { feedback_parts: vec![2, 3], ..filter_only() };
         let mut filter = paper_filter(&plant, settings);
         check_step(&plant, &mut filter, t, &x, r.as_slice());
+    }
+}
+
+/// The defaults without the remaining-task supervisor: these tests check the filter's own rows
+/// and steps (tests/supervisor.rs checks the supervisor).
+fn filter_only() -> Settings {
+    Settings {
+        supervisor: bcbf::settings::SupervisorMode::None,
+        ..Settings::defaults(2)
     }
 }

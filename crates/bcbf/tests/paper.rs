@@ -26,11 +26,19 @@ fn run_paper<R: Reference + ?Sized>(
     x0: &[f64],
     reference: &R,
 ) -> (Task, Result<Run, SimError>) {
+    run_paper_with(limit, x0, reference, Settings::defaults(2))
+}
+
+fn run_paper_with<R: Reference + ?Sized>(
+    limit: f64,
+    x0: &[f64],
+    reference: &R,
+    settings: Settings,
+) -> (Task, Result<Run, SimError>) {
     let plant = DoubleIntegrator::planar();
     let task = paper_task(&plant);
     let bounds = InputBounds::symmetric(2, limit);
-    let mut filter =
-        SafetyFilter::new(&plant, task.clone(), Settings::defaults(2), bounds).unwrap();
+    let mut filter = SafetyFilter::new(&plant, task.clone(), settings, bounds).unwrap();
     let run = simulate(&plant, &mut filter, reference, x0, DURATION);
     (task, run)
 }
@@ -192,10 +200,15 @@ fn bad_setup_is_an_error() {
 /// The hand-off case: started at (0, 6) moving at (1, −1), the robot leaves target 1 at about
 /// 7 m/s away from target 2, so target 2's backup has no plan from its first step. The recovery plan
 /// (least violation at the deadline, Always constraints kept) is used, the obstacle is never
-/// touched, and target 2 is still reached inside its window.
+/// touched, and target 2 is still reached inside its window. (The filter alone: the remaining-task
+/// supervisor would not let the robot leave target 1 that way, tests/supervisor.rs.)
 #[test]
 fn backup_that_starts_infeasible_recovers() {
-    let (task, run) = run_paper(5.0, &[0.0, 6.0, 1.0, -1.0], &Sinusoid::paper());
+    let settings = Settings {
+        supervisor: bcbf::settings::SupervisorMode::None,
+        ..Settings::defaults(2)
+    };
+    let (task, run) = run_paper_with(5.0, &[0.0, 6.0, 1.0, -1.0], &Sinusoid::paper(), settings);
     let run = run.expect("the run completes");
     assert!(run.fallbacks.backup_recovery > 0, "{:?}", run.fallbacks);
     assert!(obstacle_min_h(&run) > 0.0);

@@ -78,7 +78,7 @@ fn optional_keys(table_path: &str) -> &'static [&'static str] {
         "initial" => &["state"],
         "input" => &["lower", "upper"],
         "reference" => &["u", "offset", "amplitude", "frequency", "phase", "value"],
-        "controller" => &["q", "feedback_parts"],
+        "controller" => &["q", "feedback_parts", "supervisor"],
         "task.N" => &["lead"],
         "sim" => &["disturbance", "noise", "plant"],
         "sim.disturbance" | "sim.noise" => &["bound", "std"],
