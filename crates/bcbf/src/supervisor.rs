@@ -53,6 +53,17 @@ pub enum Action {
     NoPlan,
 }
 
+/// What the supervisor's checks cost over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SupervisorStats {
+    /// Candidates accepted by the quick check (rejoin segment only).
+    pub quick_accepted: usize,
+    /// Candidates rolled out to the run's end.
+    pub full_rollouts: usize,
+    /// Planner searches.
+    pub searches: usize,
+}
+
 /// What the committed plan guarantees.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Level {
@@ -62,23 +73,56 @@ pub enum Level {
     Safety,
 }
 
-/// A plan on the run's control grid: inputs of steps `s..`, states at instants `s..=steps`.
+/// A plan on the run's control grid: inputs of steps `s..`, states at instants `s..=steps`, and,
+/// once judged, each part's extreme value over each step's samples inside its window and those
+/// extremes accumulated to the run's end.
 #[derive(Debug, Clone)]
 struct Track {
     inputs: Vec<f64>,
     states: Vec<f64>,
+    /// Per step and part: the least `h` (Always) or the greatest (Eventually) over the step's
+    /// samples inside the part's window; `+∞` / `−∞` where none is.
+    values: Vec<f64>,
+    /// Per instant `k` and part: `values` accumulated over steps `k..`.
+    suffix: Vec<f64>,
+    /// Whether `values` and `suffix` describe `states`.
+    judged: bool,
 }
 
 impl Track {
-    fn new(steps: usize, n: usize, m: usize) -> Self {
+    fn new(steps: usize, n: usize, m: usize, parts: usize) -> Self {
         Track {
             inputs: vec![0.0; steps * m],
             states: vec![0.0; (steps + 1) * n],
+            values: vec![0.0; steps * parts],
+            suffix: vec![0.0; (steps + 1) * parts],
+            judged: false,
         }
     }
 }
 
+/// The neutral value of a part's extreme: `+∞` for Always (a minimum), `−∞` for Eventually.
+fn neutral(op: Temporal) -> f64 {
+    match op {
+        Temporal::Always => f64::INFINITY,
+        Temporal::Eventually => f64::NEG_INFINITY,
+    }
+}
+
+/// Two extremes of a part combined.
+fn combine(op: Temporal, a: f64, b: f64) -> f64 {
+    match op {
+        Temporal::Always => a.min(b),
+        Temporal::Eventually => a.max(b),
+    }
+}
+
+/// The margin the committed plan's values must keep beyond the segment a candidate judges
+/// sample by sample (the candidate rejoins the plan there to rounding, see `quick`).
+const REJOIN_MARGIN: f64 = 1e-6;
+
 /// The remaining-task supervisor of one run (see the module docs).
+#[derive(Debug, Clone)]
 pub struct Supervisor {
     task: Task,
     bounds: InputBounds,
@@ -91,6 +135,16 @@ pub struct Supervisor {
     m: usize,
     /// Tracking gain `u = u_plan + K (x − x_plan)` (`m × n`) for linear plants; `None` otherwise.
     gain: Option<DMatrix<f64>>,
+    /// For linear plants: the least-norm input corrections over the [`Supervisor::REJOIN_STEPS`]
+    /// steps after a deviation `e` that bring the state back onto the plan, `δ = M e`
+    /// (`REJOIN_STEPS·m × n`); `None` otherwise.
+    rejoin: Option<DMatrix<f64>>,
+    /// The quick candidate's inputs, states and values over its rejoin segment.
+    quick_inputs: Vec<f64>,
+    quick_states: Vec<f64>,
+    quick_values: Vec<f64>,
+    delta: Vec<f64>,
+    deviation: Vec<f64>,
     options: PlanOptions,
     reached: Vec<bool>,
     committed: Track,
@@ -106,6 +160,8 @@ pub struct Supervisor {
     first_reach: Vec<bool>,
     committed_reach: Vec<bool>,
     closed: Vec<bool>,
+    judged_parts: Vec<bool>,
+    stats: SupervisorStats,
     x: Vec<f64>,
     next: Vec<f64>,
     first: Vec<f64>,
@@ -115,6 +171,10 @@ pub struct Supervisor {
 impl Supervisor {
     /// Most steps between two searches for a new plan for the filter's input.
     pub const REPLAN_EVERY: usize = 5;
+
+    /// Control steps over which a linear plant's candidate is brought back onto the committed
+    /// plan by the least-norm correction (the quick check).
+    pub const REJOIN_STEPS: usize = 10;
 
     /// A supervisor for `task` on `plant`, for a run of `duration` seconds sampled at `dt` with
     /// `substeps` integration steps per period.
@@ -130,11 +190,21 @@ impl Supervisor {
         let (n, m) = (plant.state_dim(), plant.input_dim());
         let steps = crate::sim::step_count(duration, dt, crate::sim::MAX_STEPS).unwrap_or(0);
         let parts = task.parts().len();
+        let rejoin_steps = Self::REJOIN_STEPS;
         Supervisor {
             gain: plant
                 .is_linear()
                 .then(|| tracking_gain(plant, dt, substeps))
                 .flatten(),
+            rejoin: plant
+                .is_linear()
+                .then(|| rejoin_operator(plant, dt, substeps, rejoin_steps))
+                .flatten(),
+            quick_inputs: vec![0.0; (rejoin_steps + 1) * m],
+            quick_states: vec![0.0; (rejoin_steps + 2) * n],
+            quick_values: vec![0.0; (rejoin_steps + 1) * parts],
+            delta: vec![0.0; rejoin_steps * m],
+            deviation: vec![0.0; n],
             task,
             bounds,
             solver,
@@ -151,9 +221,9 @@ impl Supervisor {
                 ..PlanOptions::default()
             },
             reached: vec![false; parts],
-            committed: Track::new(steps, n, m),
-            candidate: Track::new(steps, n, m),
-            fresh: Track::new(steps, n, m),
+            committed: Track::new(steps, n, m, parts),
+            candidate: Track::new(steps, n, m, parts),
+            fresh: Track::new(steps, n, m, parts),
             from: None,
             level: Level::Task,
             last_attempt: None,
@@ -161,6 +231,8 @@ impl Supervisor {
             first_reach: vec![false; parts],
             committed_reach: vec![false; parts],
             closed: vec![false; parts],
+            judged_parts: vec![false; parts],
+            stats: SupervisorStats::default(),
             x: vec![0.0; n],
             next: vec![0.0; n],
             first: vec![0.0; m],
@@ -173,10 +245,16 @@ impl Supervisor {
         let steps = crate::sim::step_count(duration, self.dt, crate::sim::MAX_STEPS).unwrap_or(0);
         self.duration = duration;
         self.steps = steps;
+        let parts = self.task.parts().len();
         for track in [&mut self.committed, &mut self.candidate, &mut self.fresh] {
-            *track = Track::new(steps, self.n, self.m);
+            *track = Track::new(steps, self.n, self.m, parts);
         }
         self.reset();
+    }
+
+    /// What the checks cost so far.
+    pub fn stats(&self) -> SupervisorStats {
+        self.stats
     }
 
     /// What the committed plan guarantees (`None`: no plan).
@@ -190,6 +268,7 @@ impl Supervisor {
         self.level = Level::Task;
         self.last_attempt = None;
         self.searched = 0;
+        self.stats = SupervisorStats::default();
         self.reached.iter_mut().for_each(|r| *r = false);
     }
 
@@ -226,8 +305,7 @@ impl Supervisor {
         }
         // 1. The filter's input, the committed plan after it.
         self.first.copy_from_slice(u);
-        if self.judge(plant, s, x, false) {
-            self.accept(s);
+        if self.check(plant, s, x) {
             return Action::Kept;
         }
         // 2. A new plan after the filter's input.
@@ -248,16 +326,14 @@ impl Supervisor {
                 *f = p + lambda * (uf - p);
             }
             self.bounds.clamp(&mut self.first);
-            if self.judge(plant, s, x, false) {
-                self.accept(s);
+            if self.check(plant, s, x) {
                 u.copy_from_slice(&self.first);
                 return Action::Blended(lambda);
             }
         }
         // 4. The plan's own input.
         self.first.copy_from_slice(&self.u_plan);
-        if self.judge(plant, s, x, false) {
-            self.accept(s);
+        if self.check(plant, s, x) {
             u.copy_from_slice(&self.first);
             return Action::PlanInput;
         }
@@ -387,6 +463,7 @@ impl Supervisor {
             Level::Safety => &[Level::Task, Level::Safety],
         };
         for &level in levels {
+            self.stats.searches += 1;
             let options = options
                 .unwrap_or(&self.options)
                 .clone()
@@ -404,6 +481,7 @@ impl Supervisor {
             if s + count != self.steps || plan.inputs.len() != count * m {
                 continue;
             }
+            self.fresh.judged = false;
             self.fresh.inputs[s * m..].copy_from_slice(&plan.inputs);
             for k in 0..=count {
                 let sample = k * self.substeps;
@@ -448,21 +526,197 @@ impl Supervisor {
         self.search(plant, s + 1, &next, level, None) == Some(level)
     }
 
+    /// Whether the candidate (`first` at step `s`, then the committed plan) meets the remaining
+    /// task; if so it becomes the committed plan from step `s + 1` on. The quick check first, then
+    /// the whole rollout.
+    fn check(&mut self, plant: &dyn Plant, s: usize, x: &[f64]) -> bool {
+        if self.quick(plant, s, x) {
+            self.stats.quick_accepted += 1;
+            return true;
+        }
+        self.stats.full_rollouts += 1;
+        if self.judge(plant, s, x, false) {
+            self.accept(s);
+            return true;
+        }
+        false
+    }
+
+    /// Whether part `p` is judged by this candidate: Always parts always, Eventually parts not
+    /// reached yet when the plan is of the whole task.
+    fn judged_part(&self, p: usize) -> bool {
+        match self.task.parts()[p].op {
+            Temporal::Always => true,
+            Temporal::Eventually => !self.reached[p] && self.level == Level::Task,
+        }
+    }
+
+    /// The quick check, for linear plants: `first` at step `s`, then over the next
+    /// [`Supervisor::REJOIN_STEPS`] steps the committed inputs plus the least-norm correction that
+    /// brings the state back onto the committed plan, judged sample by sample; beyond that the
+    /// state is the plan's to rounding (checked to `1e-12` relative), so the plan's own values,
+    /// kept from when it was judged, decide, with a margin of `1e-6` for the rounding. Accepts the
+    /// candidate in place when it holds.
+    fn quick(&mut self, plant: &dyn Plant, s: usize, x: &[f64]) -> bool {
+        let l = Self::REJOIN_STEPS;
+        let (n, m, parts) = (self.n, self.m, self.task.parts().len());
+        if !self.committed.judged || s + 1 + l > self.steps {
+            return false;
+        }
+        let Some(rejoin) = &self.rejoin else {
+            return false;
+        };
+        // Every step of the segment a whole control period (the rejoin operator's).
+        let last = (s + l) as f64 * self.dt;
+        if self.dt.min(self.duration - last) != self.dt {
+            return false;
+        }
+        let task = &self.task;
+        let mut done: [bool; 64] = [false; 64];
+        if parts > done.len() {
+            return false;
+        }
+        for (p, d) in done.iter_mut().enumerate().take(parts) {
+            *d = match task.parts()[p].op {
+                Temporal::Always => false,
+                Temporal::Eventually => self.reached[p] || self.level == Level::Safety,
+            };
+            self.first_reach[p] = false;
+        }
+        self.quick_states[..n].copy_from_slice(x);
+        self.x.copy_from_slice(x);
+        for j in 0..=l {
+            let k = s + j;
+            let u = &mut self.quick_inputs[j * m..(j + 1) * m];
+            if j == 0 {
+                u.copy_from_slice(&self.first);
+            } else {
+                if j == 1 {
+                    for (d, (xi, pi)) in self.deviation.iter_mut().zip(
+                        self.x
+                            .iter()
+                            .zip(&self.committed.states[k * n..(k + 1) * n]),
+                    ) {
+                        *d = xi - pi;
+                    }
+                    for (r, d) in self.delta.iter_mut().enumerate() {
+                        *d = (0..n)
+                            .map(|c| rejoin[(r, c)] * self.deviation[c])
+                            .sum::<f64>();
+                    }
+                }
+                for (i, ui) in u.iter_mut().enumerate() {
+                    let v = self.committed.inputs[k * m + i] + self.delta[(j - 1) * m + i];
+                    if !(self.bounds.lower[i]..=self.bounds.upper[i]).contains(&v) {
+                        return false;
+                    }
+                    *ui = v;
+                }
+            }
+            let t = k as f64 * self.dt;
+            let sub = self.dt / self.substeps as f64;
+            let values = &mut self.quick_values[j * parts..(j + 1) * parts];
+            for (v, part) in values.iter_mut().zip(task.parts()) {
+                *v = neutral(part.op);
+            }
+            for i in 0..self.substeps {
+                plant.step(&self.x, u, sub, &mut self.next);
+                std::mem::swap(&mut self.x, &mut self.next);
+                let ts = if i + 1 == self.substeps {
+                    t + self.dt
+                } else {
+                    t + (i + 1) as f64 * sub
+                };
+                for (p, part) in task.parts().iter().enumerate() {
+                    if ts < part.a - TIME_EPS || ts > part.b + TIME_EPS {
+                        continue;
+                    }
+                    let judged = match part.op {
+                        Temporal::Always => true,
+                        Temporal::Eventually => !self.reached[p] && self.level == Level::Task,
+                    };
+                    if !judged {
+                        continue;
+                    }
+                    let value = part.formula.value(&self.x);
+                    values[p] = combine(part.op, values[p], value);
+                    match part.op {
+                        Temporal::Always if value < 0.0 => return false,
+                        Temporal::Eventually if value >= 0.0 && !done[p] => {
+                            done[p] = true;
+                            if j == 0 {
+                                self.first_reach[p] = true;
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            self.quick_states[(j + 1) * n..(j + 2) * n].copy_from_slice(&self.x);
+        }
+        // Back on the plan?
+        let end = s + 1 + l;
+        let planned = &self.committed.states[end * n..(end + 1) * n];
+        if !planned
+            .iter()
+            .zip(&self.x)
+            .all(|(p, v)| (p - v).abs() <= 1e-12 * (1.0 + p.abs()))
+        {
+            return false;
+        }
+        // Beyond the segment: the plan's own values, with the rounding margin.
+        for (p, part) in task.parts().iter().enumerate() {
+            let rest = self.committed.suffix[end * parts + p];
+            let holds = match part.op {
+                Temporal::Always => rest >= REJOIN_MARGIN,
+                Temporal::Eventually => done[p] || rest >= REJOIN_MARGIN,
+            };
+            if !holds {
+                return false;
+            }
+        }
+        // Accepted: the segment replaces the plan's, the accumulated values are redone over it.
+        let c = &mut self.committed;
+        c.inputs[s * m..(end) * m].copy_from_slice(&self.quick_inputs[..(l + 1) * m]);
+        c.states[s * n..end * n].copy_from_slice(&self.quick_states[..(l + 1) * n]);
+        c.values[s * parts..end * parts].copy_from_slice(&self.quick_values[..(l + 1) * parts]);
+        for k in (s..end).rev() {
+            for (p, part) in task.parts().iter().enumerate() {
+                c.suffix[k * parts + p] = combine(
+                    part.op,
+                    c.values[k * parts + p],
+                    c.suffix[(k + 1) * parts + p],
+                );
+            }
+        }
+        self.committed_reach.copy_from_slice(&self.first_reach);
+        self.from = Some(s + 1);
+        true
+    }
+
     /// Rolls out the candidate (`first` at step `s`, then the committed plan, or the `fresh` one,
     /// each input corrected by the tracking gain) from `x`, into `candidate`, and judges the parts
-    /// still open with the monitor's semantics on every sample after `t`.
+    /// still open with the monitor's semantics on every sample after `t`, recording each step's
+    /// values (`Track::values`, `Track::suffix`).
     fn judge(&mut self, plant: &dyn Plant, s: usize, x: &[f64], fresh: bool) -> bool {
         let (n, m) = (self.n, self.m);
         let parts = self.task.parts();
-        for (k, part) in parts.iter().enumerate() {
-            self.closed[k] = match part.op {
+        let count = parts.len();
+        for k in 0..count {
+            self.closed[k] = match parts[k].op {
                 Temporal::Always => false,
                 Temporal::Eventually => self.reached[k] || self.level == Level::Safety,
             };
             self.first_reach[k] = false;
         }
+        for p in 0..count {
+            let j = self.judged_part(p);
+            self.judged_parts[p] = j;
+        }
+        let judged = &self.judged_parts;
         let base = if fresh { &self.fresh } else { &self.committed };
         let cand = &mut self.candidate;
+        cand.judged = false;
         cand.states[s * n..(s + 1) * n].copy_from_slice(x);
         self.x.copy_from_slice(x);
         for k in s..self.steps {
@@ -484,6 +738,10 @@ impl Supervisor {
             let t = k as f64 * self.dt;
             let h = self.dt.min(self.duration - t);
             let sub = h / self.substeps as f64;
+            let values = &mut cand.values[k * count..(k + 1) * count];
+            for (v, part) in values.iter_mut().zip(parts) {
+                *v = neutral(part.op);
+            }
             for j in 0..self.substeps {
                 plant.step(&self.x, u, sub, &mut self.next);
                 std::mem::swap(&mut self.x, &mut self.next);
@@ -492,26 +750,21 @@ impl Supervisor {
                 } else {
                     t + (j + 1) as f64 * sub
                 };
-                let mut open = false;
                 for (p, part) in parts.iter().enumerate() {
-                    if self.closed[p] {
-                        continue;
-                    }
-                    if ts > part.b + TIME_EPS {
-                        if part.op == Temporal::Eventually {
-                            return false;
+                    if !judged[p] || ts < part.a - TIME_EPS || ts > part.b + TIME_EPS {
+                        if ts > part.b + TIME_EPS && !self.closed[p] {
+                            if part.op == Temporal::Eventually {
+                                return false;
+                            }
+                            self.closed[p] = true;
                         }
-                        self.closed[p] = true;
-                        continue;
-                    }
-                    open = true;
-                    if ts < part.a - TIME_EPS {
                         continue;
                     }
                     let value = part.formula.value(&self.x);
+                    values[p] = combine(part.op, values[p], value);
                     match part.op {
                         Temporal::Always if value < 0.0 => return false,
-                        Temporal::Eventually if value >= 0.0 => {
+                        Temporal::Eventually if value >= 0.0 && !self.closed[p] => {
                             self.closed[p] = true;
                             if k == s {
                                 self.first_reach[p] = true;
@@ -520,27 +773,64 @@ impl Supervisor {
                         _ => {}
                     }
                 }
-                if !open {
-                    // Nothing left to judge: the rest of the plan is free.
-                    let rest = (k + 1) * m;
-                    cand.inputs[rest..].copy_from_slice(&base.inputs[rest..]);
-                    cand.states[(k + 1) * n..(k + 2) * n].copy_from_slice(&self.x);
-                    return true;
-                }
             }
             cand.states[(k + 1) * n..(k + 2) * n].copy_from_slice(&self.x);
         }
-        parts
+        if !parts
             .iter()
             .zip(&self.closed)
             .all(|(p, &c)| c || p.op == Temporal::Always)
+        {
+            return false;
+        }
+        let end = self.steps;
+        for (p, part) in parts.iter().enumerate() {
+            cand.suffix[end * count + p] = neutral(part.op);
+        }
+        for k in (s..end).rev() {
+            for (p, part) in parts.iter().enumerate() {
+                cand.suffix[k * count + p] = combine(
+                    part.op,
+                    cand.values[k * count + p],
+                    cand.suffix[(k + 1) * count + p],
+                );
+            }
+        }
+        cand.judged = true;
+        true
     }
 }
 
-/// A discrete LQR gain `K` (`m × n`, `u = −K x` stabilizing; returned negated, so that
-/// `u_plan + K (x − x_plan)` tracks) for the linear plant over one control period, `Q = I`,
-/// `R = 0.1 I`, from the Riccati recursion run to convergence; `None` if it does not converge.
-fn tracking_gain<P: Plant + ?Sized>(plant: &P, dt: f64, substeps: usize) -> Option<DMatrix<f64>> {
+/// The least-norm corrections `δ₁ … δ_L` (stacked, `L·m`) of the inputs over `L` control periods
+/// after a deviation `e` of a linear plant's state that bring it back to zero deviation,
+/// `Σ_j A^{L−j} B δ_j = −A^L e`: `δ = M e` with `M = −Cᵀ (C Cᵀ)⁻¹ A^L`, `C = [A^{L−1}B … AB B]`;
+/// `None` if the plant is not controllable in `L` steps.
+fn rejoin_operator<P: Plant + ?Sized>(
+    plant: &P,
+    dt: f64,
+    substeps: usize,
+    l: usize,
+) -> Option<DMatrix<f64>> {
+    let (a, b) = period_matrices(plant, dt, substeps);
+    let (n, m) = (b.nrows(), b.ncols());
+    let mut c = DMatrix::zeros(n, l * m);
+    let mut power = DMatrix::<f64>::identity(n, n);
+    for j in (0..l).rev() {
+        c.view_mut((0, j * m), (n, m)).copy_from(&(&power * &b));
+        power = &a * &power;
+    }
+    let gram = &c * c.transpose();
+    let chol = gram.cholesky()?;
+    let m_op = -(c.transpose() * chol.solve(&power));
+    m_op.iter().all(|v| v.is_finite()).then_some(m_op)
+}
+
+/// A linear plant's one-period matrices `x⁺ = A x + B u` over `substeps` substeps of `dt`.
+fn period_matrices<P: Plant + ?Sized>(
+    plant: &P,
+    dt: f64,
+    substeps: usize,
+) -> (DMatrix<f64>, DMatrix<f64>) {
     let (n, m) = (plant.state_dim(), plant.input_dim());
     let substeps = substeps.max(1);
     let (x, u) = (vec![0.0; n], vec![0.0; m]);
@@ -551,6 +841,15 @@ fn tracking_gain<P: Plant + ?Sized>(plant: &P, dt: f64, substeps: usize) -> Opti
         b = &a_sub * &b + &b_sub;
         a = &a_sub * &a;
     }
+    (a, b)
+}
+
+/// A discrete LQR gain `K` (`m × n`, `u = −K x` stabilizing; returned negated, so that
+/// `u_plan + K (x − x_plan)` tracks) for the linear plant over one control period, `Q = I`,
+/// `R = 0.1 I`, from the Riccati recursion run to convergence; `None` if it does not converge.
+fn tracking_gain<P: Plant + ?Sized>(plant: &P, dt: f64, substeps: usize) -> Option<DMatrix<f64>> {
+    let (a, b) = period_matrices(plant, dt, substeps);
+    let (n, m) = (b.nrows(), b.ncols());
     let q = DMatrix::<f64>::identity(n, n);
     let r = DMatrix::<f64>::identity(m, m) * 0.1;
     let mut p = q.clone();
@@ -565,4 +864,89 @@ fn tracking_gain<P: Plant + ?Sized>(plant: &P, dt: f64, substeps: usize) -> Opti
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    /// Along a paper run whose inputs are the reference's (the supervisor alone, no filter),
+    /// every candidate the quick check accepts is accepted by the whole rollout too, and the run
+    /// the supervisor steers is satisfied.
+    #[test]
+    fn quick_check_accepts_only_what_the_whole_rollout_accepts() {
+        let scenario = Scenario::paper().unwrap();
+        let plant = scenario.plant.as_ref();
+        let s = &scenario.settings;
+        let mut sup = Supervisor::new(
+            plant,
+            scenario.task.clone(),
+            scenario.bounds.clone(),
+            s.solver.clone(),
+            s.dt,
+            s.substeps,
+            scenario.duration,
+        );
+        let mut x = scenario.initial_state.clone();
+        let (mut u, mut next) = (vec![0.0; 2], vec![0.0; 4]);
+        let (mut times, mut samples) = (vec![0.0], x.clone());
+        let (mut quick, mut compared) = (0, 0);
+        for step in 0..sup.steps {
+            let t = step as f64 * s.dt;
+            crate::sim::Reference::eval(&scenario.reference, t, &x, &mut u);
+            if sup.from == Some(step) {
+                let mut probe = sup.clone();
+                probe.first.copy_from_slice(&u);
+                if probe.quick(plant, step, &x) {
+                    quick += 1;
+                    let mut whole = sup.clone();
+                    whole.first.copy_from_slice(&u);
+                    assert!(whole.judge(plant, step, &x, false), "step {step}");
+                    // The quick check's own plan, rolled out open loop, meets every open part.
+                    let mut y = x.clone();
+                    let mut met = vec![false; scenario.task.parts().len()];
+                    for k in step..sup.steps {
+                        let input = &probe.committed.inputs[k * 2..(k + 1) * 2];
+                        for j in 0..s.substeps {
+                            plant.step(&y, input, s.dt / s.substeps as f64, &mut next);
+                            std::mem::swap(&mut y, &mut next);
+                            let ts = if j + 1 == s.substeps {
+                                (k + 1) as f64 * s.dt
+                            } else {
+                                k as f64 * s.dt + (j + 1) as f64 * s.dt / s.substeps as f64
+                            };
+                            for (p, part) in scenario.task.parts().iter().enumerate() {
+                                if part.in_window(ts) && part.formula.value(&y) >= 0.0 {
+                                    met[p] = true;
+                                }
+                                if part.op == Temporal::Always && part.in_window(ts) {
+                                    assert!(part.formula.value(&y) >= 0.0, "step {step}: {k}");
+                                }
+                            }
+                        }
+                    }
+                    for (p, part) in scenario.task.parts().iter().enumerate() {
+                        if part.op == Temporal::Eventually && !sup.reached[p] {
+                            assert!(met[p], "step {step}: part {p} not met");
+                        }
+                    }
+                    compared += 1;
+                }
+            }
+            sup.supervise(plant, t, &x, &mut u);
+            let sub = s.dt / s.substeps as f64;
+            for j in 0..s.substeps {
+                plant.step(&x, &u, sub, &mut next);
+                std::mem::swap(&mut x, &mut next);
+                times.push(t + (j + 1) as f64 * sub);
+                samples.extend_from_slice(&x);
+            }
+            *times.last_mut().unwrap() = t + s.dt;
+        }
+        assert!(quick > 10, "{quick} quick acceptances");
+        assert_eq!(quick, compared);
+        let verdict = crate::monitor::evaluate(&scenario.task, &times, &samples).unwrap();
+        assert!(verdict.satisfied, "{verdict:?}");
+    }
 }

@@ -627,13 +627,8 @@ fn always_row_kinds_name_the_plan_node() {
         .eventually(0.2, 3.0, Predicate::ball_inside(&p, &[2.0, 4.0], 1.0))
         .build()
         .unwrap();
-    let mut filter = SafetyFilter::new(
-        &plant,
-        task,
-        filter_only(),
-        InputBounds::symmetric(2, 5.0),
-    )
-    .unwrap();
+    let mut filter =
+        SafetyFilter::new(&plant, task, filter_only(), InputBounds::symmetric(2, 5.0)).unwrap();
     let x = [0.0; 4];
     let mut u = [0.0; 2];
     let report = filter.step(&plant, 0.0, &x, &[2.5, 3.5], &mut u);

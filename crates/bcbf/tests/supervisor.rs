@@ -94,6 +94,11 @@ fn paper_scenario_keeps_a_plan_of_the_whole_task() {
         run_levels.iter().all(|l| *l == Some(Level::Task)),
         "{run_levels:?}"
     );
+    let stats = filter.supervisor().unwrap().stats();
+    assert!(
+        stats.quick_accepted > 0 && stats.full_rollouts > 0 && stats.searches > 0,
+        "{stats:?}"
+    );
     let mut filter = scenario.filter().unwrap();
     let run = scenario.simulate(&mut filter).unwrap();
     let verdict = bcbf::monitor::evaluate(&scenario.task, &run.sample_times, &run.samples).unwrap();
@@ -109,10 +114,7 @@ fn supervisor_key_defaults_and_errors() {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
         Scenario::from_toml(bcbf::scenario::PAPER_TOML, "paper.toml", &sets)
     };
-    assert_eq!(
-        with(&[]).unwrap().settings.supervisor,
-        SupervisorMode::Plan
-    );
+    assert_eq!(with(&[]).unwrap().settings.supervisor, SupervisorMode::Plan);
     assert_eq!(
         with(&["controller.construction=\"paper\""])
             .unwrap()
@@ -136,7 +138,8 @@ fn supervisor_key_defaults_and_errors() {
         .to_string();
     assert!(
         err.contains("controller.supervisor")
-            && err.contains("must be `plan` (the remaining-task supervisor) or `none`, got `always`"),
+            && err
+                .contains("must be `plan` (the remaining-task supervisor) or `none`, got `always`"),
         "{err}"
     );
     assert!(with(&["controller.supervisor=\"none\""])
@@ -151,17 +154,21 @@ fn supervisor_key_defaults_and_errors() {
 /// again from the state it sees, without a panic, and counts what it did.
 #[test]
 fn plant_unlike_the_model_is_handled() {
-    let sets: Vec<String> = ["sim.disturbance={ kind = \"uniform\", bound = [0.0, 0.0, 0.3, 0.3] }"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let sets: Vec<String> =
+        ["sim.disturbance={ kind = \"uniform\", bound = [0.0, 0.0, 0.3, 0.3] }"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
     let scenario = Scenario::from_toml(bcbf::scenario::PAPER_TOML, "paper.toml", &sets).unwrap();
     let mut filter = scenario.filter().unwrap();
     let run = scenario.simulate(&mut filter).unwrap();
     assert_eq!(run.steps.len(), 600);
     let f = &run.fallbacks;
     assert!(
-        f.supervisor_replanned + f.supervisor_blended + f.supervisor_plan_input + f.supervisor_no_plan
+        f.supervisor_replanned
+            + f.supervisor_blended
+            + f.supervisor_plan_input
+            + f.supervisor_no_plan
             > 0,
         "{f:?}"
     );
