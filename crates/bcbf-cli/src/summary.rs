@@ -438,6 +438,10 @@ fn what_it_does(event: &str) -> &'static str {
         "backup_start_infeasible" => "no plan keeps the Always set: the braking backup guards it",
         "scp_not_converged" => "SCP at its iteration limit: its feasible last iterate used",
         "uncontrollable_row" => "a violated row that no input acts on, dropped",
+        "supervisor_replanned" => "supervisor: the filter's input kept with a new plan of the remaining task",
+        "supervisor_blended" => "supervisor: the filter's input moved part of the way to the plan's",
+        "supervisor_plan_input" => "supervisor: the plan of the remaining task's input applied",
+        "supervisor_no_plan" => "supervisor: no certified plan, the filter's input unsupervised",
         _ => "docs/method.md",
     }
 }

@@ -9,7 +9,9 @@
 //! control step, so the figures are per step, averaged over the replayed window (cold starts
 //! included where the window has them). At the end of the window the filter is rebuilt, untimed.
 //!
-//! `paper/step` uses the default conic solver (the structured interior point, `ConicSolver::Ipm`);
+//! `paper/step` uses the default conic solver (the structured interior point, `ConicSolver::Ipm`)
+//! and the default remaining-task supervisor; `paper/step_without_supervisor` replays the filter
+//! alone (`controller.supervisor = "none"`);
 //! `paper/step_clarabel` replays the same steps with Clarabel alone
 //! (`controller.solver.conic`). `nonlinear/unicycle_step`
 //! replays `scenarios/unicycle.toml` (the kinematic unicycle, RK4 with dual-number Jacobians);
@@ -242,6 +244,19 @@ fn paper(c: &mut Criterion) {
             ..case.settings.solver.clone()
         };
         b.iter_custom(|iters| case.time_steps_with(iters, &clarabel))
+    });
+    // The filter alone, without the remaining-task supervisor (docs/method.md).
+    let alone = Case::paper(
+        Settings {
+            supervisor: bcbf::settings::SupervisorMode::None,
+            ..Settings::defaults(2)
+        },
+        0,
+        0,
+        600,
+    );
+    c.bench_function("paper/step_without_supervisor", |b| {
+        b.iter_custom(|iters| alone.time_steps(iters))
     });
     bench_backup(c, &case);
     bench_sensitivity(c, &case);

@@ -710,6 +710,16 @@ impl SafetyFilter {
         }
     }
 
+    /// Makes the remaining-task supervisor's first plan from `x` at time `t` before the control
+    /// loop starts ([`Supervisor::prepare`]), so that the first step does not spend the planner's
+    /// whole search; returns whether the supervisor holds a plan (`true` without a supervisor).
+    pub fn prepare<P: Plant + ?Sized>(&mut self, plant: &P, t: f64, x: &[f64]) -> bool {
+        match &mut self.supervisor {
+            Some(supervisor) => supervisor.prepare(&PlantRef(plant), t, x),
+            None => true,
+        }
+    }
+
     /// The remaining-task supervisor (`None` with `controller.supervisor = "none"`).
     pub fn supervisor(&self) -> Option<&Supervisor> {
         self.supervisor.as_ref()

@@ -466,6 +466,8 @@ pub fn simulate_uncertain<P: Plant + ?Sized, R: Reference + ?Sized>(
         .push(0.0, &x)
         .map_err(|e| SimError::Setup(e.to_string()))?;
     sink.sample(0.0, &x).map_err(sink_err)?;
+    // The supervisor's first plan, before the loop (as a real-time loop would make it).
+    filter.prepare(model, 0.0, &x);
     for step in 0..steps {
         let t = step as f64 * dt;
         let h = (dt).min(duration - t);

@@ -285,15 +285,7 @@ impl Supervisor {
                 *r |= c;
             }
         }
-        for (k, part) in self.task.parts().iter().enumerate() {
-            if part.op == Temporal::Eventually
-                && t >= part.a - TIME_EPS
-                && t <= part.b + TIME_EPS
-                && part.formula.value(x) >= 0.0
-            {
-                self.reached[k] = true;
-            }
-        }
+        self.mark_reached(t, x);
         if !self.any_open(t) {
             return Action::Idle;
         }
@@ -349,6 +341,35 @@ impl Supervisor {
         }
         self.from = None;
         Action::NoPlan
+    }
+
+    /// Makes the run's first plan from `x` at time `t` ahead of the control loop (the planner's
+    /// whole search, which can take long: milliseconds on the paper scenario, up to seconds on
+    /// harder tasks), so that the first control step does not; [`crate::sim`] calls it before a
+    /// run's first step. Returns whether a plan is committed (or nothing is left to plan for).
+    /// Without it, the first [`Supervisor::supervise`] makes that plan.
+    pub fn prepare(&mut self, plant: &dyn Plant, t: f64, x: &[f64]) -> bool {
+        let Some(s) = self.step_index(t) else {
+            return false;
+        };
+        self.mark_reached(t, x);
+        if !self.any_open(t) || self.from == Some(s) {
+            return true;
+        }
+        self.plan_here(plant, s, x)
+    }
+
+    /// Marks the Eventually parts whose target holds at `x`, inside their window at `t`.
+    fn mark_reached(&mut self, t: f64, x: &[f64]) {
+        for (k, part) in self.task.parts().iter().enumerate() {
+            if part.op == Temporal::Eventually
+                && t >= part.a - TIME_EPS
+                && t <= part.b + TIME_EPS
+                && part.formula.value(x) >= 0.0
+            {
+                self.reached[k] = true;
+            }
+        }
     }
 
     /// The control step of `t`, if it is one of the run's.
@@ -702,8 +723,8 @@ impl Supervisor {
         let (n, m) = (self.n, self.m);
         let parts = self.task.parts();
         let count = parts.len();
-        for k in 0..count {
-            self.closed[k] = match parts[k].op {
+        for (k, part) in parts.iter().enumerate() {
+            self.closed[k] = match part.op {
                 Temporal::Always => false,
                 Temporal::Eventually => self.reached[k] || self.level == Level::Safety,
             };
