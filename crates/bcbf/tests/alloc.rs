@@ -198,6 +198,36 @@ fn mpc_backup_path_allocates_nothing_after_set_up() {
     );
 }
 
+/// With the remaining-task supervisor (the default): its checks (the quick check, the whole
+/// rollouts, the blends) allocate nothing; only the steps in which it runs the planner do, besides
+/// the filter's own set-up and hand-over steps.
+#[test]
+fn supervisor_checks_allocate_nothing_between_searches() {
+    let (mut parts, mut handovers, mut searches) = (Vec::new(), 0, 0);
+    let (mut quiet, mut allocating) = (0, Vec::new());
+    step_into_loop(Settings::defaults(2), |step, n, report, filter| {
+        let now: Vec<usize> = report.backups.iter().map(|b| b.0).collect();
+        let set_up = now.iter().any(|part| !parts.contains(part));
+        let handed_over = handovers_of(filter) > handovers;
+        handovers = handovers_of(filter);
+        let stats = filter.supervisor().expect("the default has one").stats();
+        let searched = stats.searches > searches;
+        searches = stats.searches;
+        if !(set_up || handed_over || searched) {
+            quiet += 1;
+            if n > 0 {
+                allocating.push((step, n));
+            }
+        }
+        parts = now;
+    });
+    assert!(quiet > 400, "only {quiet} steps without a search");
+    assert!(
+        allocating.is_empty(),
+        "steps that allocated (step, count): {allocating:?}"
+    );
+}
+
 /// The solves the structured solver has handed to Clarabel so far, over the filter's MPC backups.
 fn handovers_of(filter: &SafetyFilter) -> usize {
     (filter.backups().iter())
