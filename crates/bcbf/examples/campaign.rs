@@ -25,8 +25,10 @@
 //!
 //! Measured (`--runs 300 --seed 1`, BENCHMARKS.md has every remedy's row): the paper's construction
 //! (`--set controller.construction=paper`) satisfies 72 of 300 (24.0 %) and enters an obstacle in
-//! 77 (25.7 %); the task-level construction, the default, satisfies 135 (45.0 %) and enters an
-//! obstacle in 38 (12.7 %).
+//! 77 (25.7 %); the task-level construction without the supervisor
+//! (`--set controller.supervisor=none`) satisfies 135 (45.0 %) and enters an obstacle in 38
+//! (12.7 %); the default (with the remaining-task supervisor) satisfies all 300 and enters no
+//! obstacle.
 
 use bcbf::backup::BackupStatus;
 use bcbf::filter::QpStatus;
