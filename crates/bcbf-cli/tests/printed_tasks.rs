@@ -124,7 +124,15 @@ fn every_printed_task_parses_back_to_the_scenarios_task() {
         let out = root.join(&expected.name);
         let out_s = out.to_str().unwrap();
 
-        let o = bcbf(&["run", path, "--out", out_s]);
+        // The printing does not depend on the supervisor; the filter alone keeps the runs short.
+        let o = bcbf(&[
+            "run",
+            path,
+            "--out",
+            out_s,
+            "--set",
+            "controller.supervisor=\"none\"",
+        ]);
         let stdout = String::from_utf8_lossy(&o.stdout);
         assert_eq!(lines_after(&stdout, "task: ").len(), 1, "{stdout}");
         expected.task("run", lines_after(&stdout, "task: ")[0]);
