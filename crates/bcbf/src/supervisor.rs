@@ -563,12 +563,18 @@ impl Supervisor {
         false
     }
 
-    /// Whether part `p` is judged by this candidate: Always parts always, Eventually parts not
-    /// reached yet when the plan is of the whole task.
-    fn judged_part(&self, p: usize) -> bool {
-        match self.task.parts()[p].op {
-            Temporal::Always => true,
-            Temporal::Eventually => !self.reached[p] && self.level == Level::Task,
+    /// Sets up a candidate's judgement: which parts are judged (Always parts always, Eventually
+    /// parts not reached yet when the plan is of the whole task), none closed but the Eventually
+    /// parts not judged, nothing reached in the first step yet.
+    fn begin_judging(&mut self) {
+        for (p, part) in self.task.parts().iter().enumerate() {
+            let judged = match part.op {
+                Temporal::Always => true,
+                Temporal::Eventually => !self.reached[p] && self.level == Level::Task,
+            };
+            self.judged_parts[p] = judged;
+            self.closed[p] = !judged;
+            self.first_reach[p] = false;
         }
     }
 
@@ -584,6 +590,7 @@ impl Supervisor {
         if !self.committed.judged || s + 1 + l > self.steps {
             return false;
         }
+        self.begin_judging();
         let Some(rejoin) = &self.rejoin else {
             return false;
         };
@@ -593,17 +600,6 @@ impl Supervisor {
             return false;
         }
         let task = &self.task;
-        let mut done: [bool; 64] = [false; 64];
-        if parts > done.len() {
-            return false;
-        }
-        for (p, d) in done.iter_mut().enumerate().take(parts) {
-            *d = match task.parts()[p].op {
-                Temporal::Always => false,
-                Temporal::Eventually => self.reached[p] || self.level == Level::Safety,
-            };
-            self.first_reach[p] = false;
-        }
         self.quick_states[..n].copy_from_slice(x);
         self.x.copy_from_slice(x);
         for j in 0..=l {
@@ -649,22 +645,15 @@ impl Supervisor {
                     t + (i + 1) as f64 * sub
                 };
                 for (p, part) in task.parts().iter().enumerate() {
-                    if ts < part.a - TIME_EPS || ts > part.b + TIME_EPS {
-                        continue;
-                    }
-                    let judged = match part.op {
-                        Temporal::Always => true,
-                        Temporal::Eventually => !self.reached[p] && self.level == Level::Task,
-                    };
-                    if !judged {
+                    if !self.judged_parts[p] || ts < part.a - TIME_EPS || ts > part.b + TIME_EPS {
                         continue;
                     }
                     let value = part.formula.value(&self.x);
                     values[p] = combine(part.op, values[p], value);
                     match part.op {
                         Temporal::Always if value < 0.0 => return false,
-                        Temporal::Eventually if value >= 0.0 && !done[p] => {
-                            done[p] = true;
+                        Temporal::Eventually if value >= 0.0 && !self.closed[p] => {
+                            self.closed[p] = true;
                             if j == 0 {
                                 self.first_reach[p] = true;
                             }
@@ -690,7 +679,7 @@ impl Supervisor {
             let rest = self.committed.suffix[end * parts + p];
             let holds = match part.op {
                 Temporal::Always => rest >= REJOIN_MARGIN,
-                Temporal::Eventually => done[p] || rest >= REJOIN_MARGIN,
+                Temporal::Eventually => self.closed[p] || rest >= REJOIN_MARGIN,
             };
             if !holds {
                 return false;
@@ -721,19 +710,9 @@ impl Supervisor {
     /// values (`Track::values`, `Track::suffix`).
     fn judge(&mut self, plant: &dyn Plant, s: usize, x: &[f64], fresh: bool) -> bool {
         let (n, m) = (self.n, self.m);
+        self.begin_judging();
         let parts = self.task.parts();
         let count = parts.len();
-        for (k, part) in parts.iter().enumerate() {
-            self.closed[k] = match part.op {
-                Temporal::Always => false,
-                Temporal::Eventually => self.reached[k] || self.level == Level::Safety,
-            };
-            self.first_reach[k] = false;
-        }
-        for p in 0..count {
-            let j = self.judged_part(p);
-            self.judged_parts[p] = j;
-        }
         let judged = &self.judged_parts;
         let base = if fresh { &self.fresh } else { &self.committed };
         let cand = &mut self.candidate;

@@ -78,6 +78,14 @@ fn shifted_plan_is_exactly_a_candidate_of_the_next_problem() {
     assert!(checked > 50, "{checked} contracted steps checked");
 }
 
+/// The paper's construction fails the variant `text`, the task-level construction satisfies it.
+fn paper_fails_task_holds(text: &str) {
+    let (paper, _) = satisfied(text, Construction::Paper);
+    assert!(!paper, "the paper's construction fails this variant");
+    let (task, verdict) = satisfied(text, Construction::Task);
+    assert!(task, "{verdict:?}");
+}
+
 /// Runs `text` under `construction`; whether the monitor says it is satisfied, and the verdict.
 fn satisfied(text: &str, construction: Construction) -> (bool, monitor::Verdict) {
     let set = format!("controller.construction={}", construction.name());
@@ -120,10 +128,7 @@ dt = 0.02
 horizon = 1.9
 lead = 0.27
 "#;
-    let (paper, _) = satisfied(text, Construction::Paper);
-    assert!(!paper, "the paper's construction fails this variant");
-    let (task, verdict) = satisfied(text, Construction::Task);
-    assert!(task, "{verdict:?}");
+    paper_fails_task_holds(text);
 }
 
 /// Campaign variant 1, next backup starts infeasible after an early reach: target 1 is reached early, the reference carries the robot away until target 2's backup starts at a − lead; started at the reach, it holds the robot from the start.
@@ -159,10 +164,7 @@ dt = 0.01
 horizon = 1.8
 lead = 0.14
 "#;
-    let (paper, _) = satisfied(text, Construction::Paper);
-    assert!(!paper, "the paper's construction fails this variant");
-    let (task, verdict) = satisfied(text, Construction::Task);
-    assert!(task, "{verdict:?}");
+    paper_fails_task_holds(text);
 }
 
 /// Campaign variant 55, obstacle entered after an infeasible QP whose fallback applied a reach backup's input; the prioritised fallback keeps the Always rows and relaxes the reach rows.
@@ -198,10 +200,7 @@ dt = 0.02
 horizon = 0.9
 lead = 0.11
 "#;
-    let (paper, _) = satisfied(text, Construction::Paper);
-    assert!(!paper, "the paper's construction fails this variant");
-    let (task, verdict) = satisfied(text, Construction::Task);
-    assert!(task, "{verdict:?}");
+    paper_fails_task_holds(text);
 }
 
 /// Campaign variant 103, obstacle entered with the QP solved, between the backups' nodes (a reference pulling into the obstacle); the Always margin covers the chords.
@@ -238,10 +237,7 @@ dt = 0.01
 horizon = 0.9
 lead = 0.45
 "#;
-    let (paper, _) = satisfied(text, Construction::Paper);
-    assert!(!paper, "the paper's construction fails this variant");
-    let (task, verdict) = satisfied(text, Construction::Task);
-    assert!(task, "{verdict:?}");
+    paper_fails_task_holds(text);
 }
 
 /// Campaign variant 15, a plan lost after stretches of infeasible QPs (three targets, an obstacle window opening mid-run).
@@ -278,8 +274,5 @@ dt = 0.02
 horizon = 2.3
 lead = 0.44
 "#;
-    let (paper, _) = satisfied(text, Construction::Paper);
-    assert!(!paper, "the paper's construction fails this variant");
-    let (task, verdict) = satisfied(text, Construction::Task);
-    assert!(task, "{verdict:?}");
+    paper_fails_task_holds(text);
 }
