@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use bcbf::monitor::OnlineMonitor;
 use bcbf::sim::{BackupRecord, Run, RunEnd, RunSink, StepRecord};
 use std::fs::File;
+use std::io::Write;
 use std::path::Path;
 
 /// The most control steps the figures are drawn from; longer runs keep every `k`-th step and
@@ -57,12 +58,12 @@ impl PlotKeep {
     }
 }
 
-/// Writes the data files of a run as it goes.
-pub struct RunWriter {
-    trajectory: csv::Writer<File>,
-    backups: csv::Writer<File>,
-    steps: csv::Writer<File>,
-    samples: csv::Writer<File>,
+/// Writes the data files of a run as it goes, into files or (`W = Vec<u8>`) into memory.
+pub struct RunWriter<W: Write = File> {
+    trajectory: csv::Writer<W>,
+    backups: csv::Writer<W>,
+    steps: csv::Writer<W>,
+    samples: csv::Writer<W>,
     parts: Vec<(usize, bool)>,
     n: usize,
     m: usize,
@@ -80,11 +81,68 @@ fn create(out: &Path, name: &str) -> Result<csv::Writer<File>> {
     csv::Writer::from_path(&path).with_context(|| format!("cannot write {}", path.display()))
 }
 
-impl RunWriter {
-    /// Opens the four files in `out` and writes their headers. `parts` lists each task part with
-    /// whether it is an Eventually part.
+/// The four data files of a run written to memory ([`RunWriter::in_memory`]), as CSV text.
+#[derive(Debug, Clone)]
+pub struct RunTables {
+    /// `trajectory.csv`.
+    pub trajectory: String,
+    /// `backups.csv`.
+    pub backups: String,
+    /// `steps.csv`.
+    pub steps: String,
+    /// `samples.csv`.
+    pub samples: String,
+}
+
+impl RunTables {
+    /// The tables from [`RunWriter::finish`]'s buffers (trajectory, backups, steps, samples).
+    pub fn from_buffers(buffers: [Vec<u8>; 4]) -> Result<Self> {
+        let [trajectory, backups, steps, samples] =
+            buffers.map(|b| String::from_utf8(b).context("the run's CSV text is not UTF-8"));
+        Ok(RunTables {
+            trajectory: trajectory?,
+            backups: backups?,
+            steps: steps?,
+            samples: samples?,
+        })
+    }
+}
+
+impl RunWriter<File> {
+    /// Opens the four files in `out` and writes their headers.
     pub fn create(
         out: &Path,
+        task: &bcbf::spec::Task,
+        run_shape: (&[String], &[String]),
+        plot: Option<PlotKeep>,
+        progress: Option<indicatif::ProgressBar>,
+    ) -> Result<Self> {
+        let files = [
+            create(out, "trajectory.csv")?,
+            create(out, "backups.csv")?,
+            create(out, "steps.csv")?,
+            create(out, "samples.csv")?,
+        ];
+        RunWriter::with_writers(files, task, run_shape, plot, progress)
+    }
+}
+
+impl RunWriter<Vec<u8>> {
+    /// Writes the four tables into memory ([`RunTables`]), without figures.
+    pub fn in_memory(
+        task: &bcbf::spec::Task,
+        run_shape: (&[String], &[String]),
+        progress: Option<indicatif::ProgressBar>,
+    ) -> Result<Self> {
+        let buffers = [0; 4].map(|_| csv::Writer::from_writer(Vec::new()));
+        RunWriter::with_writers(buffers, task, run_shape, None, progress)
+    }
+}
+
+impl<W: Write> RunWriter<W> {
+    /// Writes the headers into the trajectory, backups, steps and samples writers.
+    fn with_writers(
+        writers: [csv::Writer<W>; 4],
         task: &bcbf::spec::Task,
         run_shape: (&[String], &[String]),
         plot: Option<PlotKeep>,
@@ -94,11 +152,12 @@ impl RunWriter {
         let parts: Vec<(usize, bool)> = (task.parts().iter().enumerate())
             .map(|(i, p)| (i, p.op == bcbf::spec::Temporal::Eventually))
             .collect();
+        let [trajectory, backups, steps, samples] = writers;
         let mut w = RunWriter {
-            trajectory: create(out, "trajectory.csv")?,
-            backups: create(out, "backups.csv")?,
-            steps: create(out, "steps.csv")?,
-            samples: create(out, "samples.csv")?,
+            trajectory,
+            backups,
+            steps,
+            samples,
             parts,
             n: states.len(),
             m: inputs.len(),
@@ -126,11 +185,13 @@ impl RunWriter {
     }
 
     /// Writes the trajectory's last row (the final state, its input columns empty), flushes every
-    /// file and returns the monitor's verdict with the run's statistics and the decimated run.
+    /// file and returns the monitor's verdict with the run's statistics, the decimated run and
+    /// the four writers' insides (trajectory, backups, steps, samples).
+    #[allow(clippy::type_complexity)]
     pub fn finish(
         mut self,
         end: RunEnd,
-    ) -> Result<(bcbf::monitor::Verdict, RunStats, Option<Run>)> {
+    ) -> Result<(bcbf::monitor::Verdict, RunStats, Option<Run>, [W; 4])> {
         let mut last: Vec<String> = std::iter::once(end.final_time)
             .chain(end.final_state.iter().copied())
             .map(|v| v.to_string())
@@ -165,7 +226,17 @@ impl RunWriter {
             filter_modified_steps: self.modified,
             start_up: self.start_up,
         };
-        Ok((verdict, stats, plot))
+        let inner = |w: csv::Writer<W>| {
+            w.into_inner()
+                .map_err(|e| anyhow::anyhow!("cannot write the run's files: {}", e.error()))
+        };
+        let writers = [
+            inner(self.trajectory)?,
+            inner(self.backups)?,
+            inner(self.steps)?,
+            inner(self.samples)?,
+        ];
+        Ok((verdict, stats, plot, writers))
     }
 }
 
@@ -223,7 +294,7 @@ fn steps_row(i: usize, s: &StepRecord, parts: &[(usize, bool)], row: &mut Vec<St
     ]);
 }
 
-impl RunSink for RunWriter {
+impl<W: Write> RunSink for RunWriter<W> {
     fn sample(&mut self, t: f64, x: &[f64]) -> Result<(), String> {
         self.monitor.push(t, x).map_err(|e| e.to_string())?;
         self.row.clear();

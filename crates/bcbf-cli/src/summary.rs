@@ -525,69 +525,107 @@ pub fn verdict_human(task: &Task, verdict: &Verdict) -> String {
     )
 }
 
-/// The output of `bcbf check`: the scenario's model, the task as text, its parts, and each Eventually
-/// part's backup (MPC or feedback, `controller.feedback_parts`) and its schedule (`t₀`, the
-/// contraction start `b − T`, the deadline `b`).
-pub fn schedule(scenario: &Scenario) -> String {
-    let mut s = String::new();
+/// What `bcbf check` finds, as JSON: the scenario's name, model, states and inputs, the task as
+/// text, the horizon `T` and stages `K`, each part (kind, window, formula and, for an Eventually
+/// part, its backup — `mpc` or `feedback` towards `goal`, `controller.feedback_parts` — and its
+/// schedule: `t0`, `lead`, the contraction start `max(t0, b − T)`, the deadline `b`), and the
+/// warnings about the initial state.
+pub fn check_json(scenario: &Scenario) -> Value {
     let settings = &scenario.settings;
+    let parts: Vec<Value> = (scenario.task.parts().iter().enumerate())
+        .map(|(i, part)| {
+            let mut o = json!({
+                "part": i + 1,
+                "kind": part.op.name(),
+                "interval": [part.a, part.b],
+                "formula": bcbf::lang::print_state_formula(&part.formula),
+            });
+            if part.op == Temporal::Eventually {
+                let lead = part.lead.unwrap_or(settings.lead);
+                let sched = bcbf::backup::Schedule::new(part.a, part.b, lead, settings.horizon);
+                let feedback = settings.feedback_parts.contains(&(i + 1));
+                o["backup"] = json!(if feedback { "feedback" } else { "mpc" });
+                o["goal"] = if feedback {
+                    bcbf::backup::target_centre(scenario.plant.as_ref(), &part.formula)
+                        .map_or(Value::Null, |g| json!(g))
+                } else {
+                    Value::Null
+                };
+                o["t0"] = json!(sched.t0);
+                o["lead"] = json!(lead);
+                o["contraction_start"] = json!(sched.contraction_start().max(sched.t0));
+                o["deadline"] = json!(part.b);
+            }
+            o
+        })
+        .collect();
+    json!({
+        "scenario": scenario.name,
+        "model": scenario.plant.name(),
+        "states": scenario.plant.state_names(),
+        "inputs": scenario.plant.input_names(),
+        "task": bcbf::lang::print_task(&scenario.task),
+        "horizon": settings.horizon,
+        "stages": settings.stages,
+        "parts": parts,
+        "warnings": scenario
+            .initial_violations()
+            .iter()
+            .map(|w| w.to_string())
+            .collect::<Vec<_>>(),
+    })
+}
+
+/// The output of `bcbf check` (without its warnings, printed after it): [`check_json`] as lines.
+pub fn schedule(scenario: &Scenario) -> String {
+    let c = check_json(scenario);
+    let text = |v: &Value| match v {
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
+    };
+    let names = |v: &Value| {
+        (v.as_array().into_iter().flatten())
+            .map(text)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut s = String::new();
     let _ = writeln!(
         s,
         "scenario {} ({}): valid; states {}; inputs {}",
-        scenario.name,
-        scenario.plant.name(),
-        scenario.plant.state_names().join(", "),
-        scenario.plant.input_names().join(", ")
+        text(&c["scenario"]),
+        text(&c["model"]),
+        names(&c["states"]),
+        names(&c["inputs"])
     );
-    let _ = writeln!(s, "task: {}", bcbf::lang::print_task(&scenario.task));
+    let _ = writeln!(s, "task: {}", text(&c["task"]));
     let _ = writeln!(
         s,
         "parts (T = {} s, K = {} stages):",
-        settings.horizon, settings.stages
+        c["horizon"], c["stages"]
     );
-    for (i, part) in scenario.task.parts().iter().enumerate() {
-        let formula = bcbf::lang::print_state_formula(&part.formula);
-        match part.op {
-            Temporal::Always => {
-                let _ = writeln!(
-                    s,
-                    "  part {} always     [{}, {}]  {formula}",
-                    i + 1,
-                    part.a,
-                    part.b
-                );
-            }
-            Temporal::Eventually => {
-                let lead = part.lead.unwrap_or(settings.lead);
-                let sched = bcbf::backup::Schedule::new(part.a, part.b, lead, settings.horizon);
-                let _ = writeln!(
-                    s,
-                    "  part {} eventually [{}, {}]  {formula}",
-                    i + 1,
-                    part.a,
-                    part.b
-                );
-                let kind = if settings.feedback_parts.contains(&(i + 1)) {
-                    let goal = bcbf::backup::target_centre(scenario.plant.as_ref(), &part.formula)
-                        .map(|g| {
-                            let g: Vec<String> = g.iter().map(|v| v.to_string()).collect();
-                            format!("[{}]", g.join(", "))
-                        })
-                        .unwrap_or_default();
-                    format!("feedback backup (go-to-goal towards {goal})")
-                } else {
-                    "MPC backup".to_string()
-                };
-                let _ = writeln!(
-                    s,
-                    "         {kind} from t0 = {} s (lead {} s), horizon contracts from b - T = {} s, deadline b = {} s",
-                    sched.t0,
-                    lead,
-                    sched.contraction_start().max(sched.t0),
-                    part.b
-                );
-            }
+    for part in c["parts"].as_array().into_iter().flatten() {
+        let (i, a, b) = (&part["part"], &part["interval"][0], &part["interval"][1]);
+        let formula = text(&part["formula"]);
+        if part["kind"] == "always" {
+            let _ = writeln!(s, "  part {i} always     [{a}, {b}]  {formula}");
+            continue;
         }
+        let _ = writeln!(s, "  part {i} eventually [{a}, {b}]  {formula}");
+        let kind = if part["backup"] == "feedback" {
+            let goal = match &part["goal"] {
+                Value::Null => String::new(),
+                g => format!("[{}]", names(g)),
+            };
+            format!("feedback backup (go-to-goal towards {goal})")
+        } else {
+            "MPC backup".to_string()
+        };
+        let _ = writeln!(
+            s,
+            "         {kind} from t0 = {} s (lead {} s), horizon contracts from b - T = {} s, deadline b = {b} s",
+            part["t0"], part["lead"], part["contraction_start"]
+        );
     }
     s
 }
