@@ -89,23 +89,44 @@ pub fn check(path: Option<PathBuf>, set: &[String]) -> Result<()> {
     Ok(())
 }
 
-/// The names a task given as text may use on a trace with these columns (not counting `t`):
-/// every column, and `p` / `v` stacking `px, py[, pz]` / `vx, vy[, vz]` where at least two of
-/// them are columns and no column is itself called `p` / `v`.
-pub fn trace_variables<S: AsRef<str>>(columns: &[S]) -> bcbf::lang::Variables {
-    let columns: Vec<&str> = columns.iter().map(|c| c.as_ref()).collect();
-    let mut vars = bcbf::lang::Variables::states(&columns).of_trace();
+/// The names a task given as text may use when these are the state names: every name, and `p` /
+/// `v` stacking `px, py[, pz]` / `vx, vy[, vz]` where at least two of them are names and no name
+/// is itself `p` / `v`.
+pub fn stacked_variables<S: AsRef<str>>(names: &[S]) -> bcbf::lang::Variables {
+    let names: Vec<&str> = names.iter().map(|c| c.as_ref()).collect();
+    let mut vars = bcbf::lang::Variables::states(&names);
     for (name, axes) in [("p", ["px", "py", "pz"]), ("v", ["vx", "vy", "vz"])] {
         let present: Vec<&str> = axes
             .iter()
             .copied()
-            .take_while(|a| columns.contains(a))
+            .take_while(|a| names.contains(a))
             .collect();
-        if present.len() >= 2 && !columns.contains(&name) {
+        if present.len() >= 2 && !names.contains(&name) {
             vars = vars.with_vector(name, &present);
         }
     }
     vars
+}
+
+/// The names a task given as text may use on a trace with these columns (not counting `t`):
+/// [`stacked_variables`], with messages that speak of the trace's columns.
+pub fn trace_variables<S: AsRef<str>>(columns: &[S]) -> bcbf::lang::Variables {
+    stacked_variables(columns).of_trace()
+}
+
+/// The state names the task's predicates read (a trace needs these columns, and only these).
+pub fn used_columns(task: &bcbf::spec::Task) -> Vec<String> {
+    (task.state_names().iter())
+        .filter(|n| {
+            task.parts().iter().any(|p| {
+                p.formula
+                    .literals()
+                    .iter()
+                    .any(|mu| mu.components().contains(n))
+            })
+        })
+        .cloned()
+        .collect()
 }
 
 /// The monitor's verdict on `trace` for `task`, with `bcbf monitor --json`'s JSON.
@@ -114,17 +135,8 @@ pub fn judge_trace(
     trace: &trace::Trace,
 ) -> Result<(monitor::Verdict, serde_json::Value)> {
     let names = task.state_names().to_vec();
-    let used: Vec<bool> = names
-        .iter()
-        .map(|n| {
-            task.parts().iter().any(|p| {
-                p.formula
-                    .literals()
-                    .iter()
-                    .any(|mu| mu.components().contains(n))
-            })
-        })
-        .collect();
+    let used_names = used_columns(task);
+    let used: Vec<bool> = names.iter().map(|n| used_names.contains(n)).collect();
     let states = trace.states(&names, &used)?;
     let verdict = monitor::evaluate(task, &trace.times, &states)
         .with_context(|| format!("monitoring {}", trace.source()))?;

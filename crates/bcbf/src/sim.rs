@@ -563,7 +563,9 @@ fn check_finite(what: &'static str, step: usize, t: f64, v: &[f64]) -> Result<()
     }
 }
 
-fn active_parts(filter: &SafetyFilter, t: f64) -> Vec<usize> {
+/// The task parts active at `t` after the filter's step at `t` (0-based, in task order): Always
+/// parts inside their window and Eventually parts whose backup runs ([`StepRecord::active`]).
+pub fn active_parts(filter: &SafetyFilter, t: f64) -> Vec<usize> {
     let mut active: Vec<usize> = filter
         .task()
         .parts()
