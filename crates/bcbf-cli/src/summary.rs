@@ -579,8 +579,10 @@ pub fn check_json(scenario: &Scenario) -> Value {
 /// The output of `bcbf check` (without its warnings, printed after it): [`check_json`] as lines.
 pub fn schedule(scenario: &Scenario) -> String {
     let c = check_json(scenario);
+    // Numbers print as Rust prints an f64 (`9`, not JSON's `9.0`).
     let text = |v: &Value| match v {
         Value::String(s) => s.clone(),
+        Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), |f| f.to_string()),
         other => other.to_string(),
     };
     let names = |v: &Value| {
@@ -602,10 +604,15 @@ pub fn schedule(scenario: &Scenario) -> String {
     let _ = writeln!(
         s,
         "parts (T = {} s, K = {} stages):",
-        c["horizon"], c["stages"]
+        text(&c["horizon"]),
+        text(&c["stages"])
     );
     for part in c["parts"].as_array().into_iter().flatten() {
-        let (i, a, b) = (&part["part"], &part["interval"][0], &part["interval"][1]);
+        let (i, a, b) = (
+            text(&part["part"]),
+            text(&part["interval"][0]),
+            text(&part["interval"][1]),
+        );
         let formula = text(&part["formula"]);
         if part["kind"] == "always" {
             let _ = writeln!(s, "  part {i} always     [{a}, {b}]  {formula}");
@@ -624,7 +631,9 @@ pub fn schedule(scenario: &Scenario) -> String {
         let _ = writeln!(
             s,
             "         {kind} from t0 = {} s (lead {} s), horizon contracts from b - T = {} s, deadline b = {b} s",
-            part["t0"], part["lead"], part["contraction_start"]
+            text(&part["t0"]),
+            text(&part["lead"]),
+            text(&part["contraction_start"])
         );
     }
     s
