@@ -155,23 +155,42 @@ fn a_start_inside_an_obstacle_is_infeasible() {
     }
 }
 
-/// Start states from which the filter misses a target (`bcbf run SCENARIO --set
-/// initial.state=…` on 2026-12-17: a target missed or entered too late) are feasible: the planner
-/// certifies them.
+/// Start states from which the filter alone (`controller.supervisor = "none"`) misses a target
+/// under the construction named: the test runs the filter and the monitor confirms the miss, then
+/// the planner certifies the start (the task was feasible). Under the default supervisor these
+/// runs are satisfied: it keeps a certified plan of the remaining task.
 #[test]
 fn starts_the_filter_misses_are_certified() {
-    for (name, state) in [
-        ("paper", "[0, 1, 0, 0]"),
-        ("paper", "[0, 0, 0, 2]"),
-        ("paper", "[0, 0, -2, 0]"),
-        ("paper", "[2, 0, 2, 0]"),
-        ("paper", "[1, 0, 3, 0]"),
-        ("paper", "[0, 0, 0, -4]"),
-        ("three_obstacles", "[0, 0, -2, -2]"),
-        ("unicycle", "[0, 0, 3.1]"),
-        ("unicycle", "[1, -1, 0]"),
+    for (name, state, construction) in [
+        ("paper", "[0, 1, 0, 0]", "task"),
+        ("paper", "[0, 0, 0, 2]", "task"),
+        ("paper", "[0, 0, -2, 0]", "task"),
+        ("paper", "[0, 0, 0, -4]", "task"),
+        ("paper", "[2, 0, 2, 0]", "paper"),
+        ("paper", "[1, 0, 3, 0]", "paper"),
+        ("three_obstacles", "[0, 0, -2, -2]", "paper"),
+        ("unicycle", "[0, 0, 3.1]", "task"),
+        ("unicycle", "[1, -1, 0]", "task"),
     ] {
-        let s = scenario(name, &[&format!("initial.state={state}")]);
+        let start = format!("initial.state={state}");
+        let filter_alone = scenario(
+            name,
+            &[
+                &start,
+                "controller.supervisor=\"none\"",
+                &format!("controller.construction=\"{construction}\""),
+            ],
+        );
+        let run = filter_alone
+            .simulate(&mut filter_alone.filter().unwrap())
+            .unwrap();
+        let verdict =
+            monitor::evaluate(&filter_alone.task, &run.sample_times, &run.samples).expect("judged");
+        assert!(
+            !verdict.satisfied,
+            "{name} {state}: the filter alone ({construction}) no longer misses this start"
+        );
+        let s = scenario(name, &[&start]);
         let o = plan(&s, &PlanOptions::default()).unwrap();
         assert_eq!(o.status, PlanStatus::Certified, "{name} {state}");
         let (times, states) = rollout(&s, &s.initial_state, 0.0, o.plan.as_ref().unwrap());
