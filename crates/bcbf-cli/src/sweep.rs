@@ -504,18 +504,20 @@ impl Progress {
         if self.quiet || self.total == 0 {
             return;
         }
-        while self.next_line <= 10 && self.done * 10 >= self.next_line * self.total {
+        // The highest tenth reached: one line per run at most, when a sweep has fewer than 10.
+        let tenth = (self.done * 10 / self.total).min(10);
+        if tenth >= self.next_line {
             let secs = self.started.elapsed().as_secs_f64();
             let rate = self.done as f64 / secs.max(1e-9);
             eprintln!(
                 "bcbf sweep: {} % ({}/{} runs, {:.1} runs/s, {:.0} s left)",
-                self.next_line * 10,
+                tenth * 10,
                 self.done,
                 self.total,
                 rate,
-                (self.total - self.done) as f64 / rate.max(1e-9)
+                self.total.saturating_sub(self.done) as f64 / rate.max(1e-9)
             );
-            self.next_line += 1;
+            self.next_line = tenth + 1;
         }
     }
 
@@ -808,8 +810,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<bool> {
     let mut rows: Vec<(usize, Vec<String>)> = Vec::new();
     let mut header: Option<Vec<String>> = None;
     let mut histogram = Histogram::default();
+    let mut interrupted = false;
     for dir in dirs {
         let s = read_summary(dir)?;
+        interrupted |= s["interrupted"].as_bool().unwrap_or(false);
         let h = s["sweep_hash"].as_str().unwrap_or_default();
         if h != hash {
             bail!(
@@ -887,10 +891,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path, quiet: bool) -> Result<bool> {
         seed: loaded.sweep.file.seed,
         shards,
     };
-    let interrupted = s0["interrupted"].as_bool().unwrap_or(false);
     let parts = loaded.sweep.parts().to_vec();
     finish(out, &tally, &id, &parts, &loaded.sweep, interrupted, quiet)?;
-    Ok(tally.by_status[RunStatus::Violated as usize] == 0)
+    Ok(tally.by_status[RunStatus::Violated as usize] == 0
+        && tally.by_status[RunStatus::Error as usize] == 0)
 }
 
 fn short(h: &str) -> &str {

@@ -1,7 +1,7 @@
 //! `bcbf sweep`: a run's result depends only on the sweep file, the seed and the run number (not
 //! on `--jobs` nor `--shard`), merged shards are the whole sweep, a drawn value the loader refuses
 //! is an `invalid` row, replays reproduce their run, and bad input is exit 2 with a message
-//! naming the file and the key.
+//! naming the file and the key. A kept trajectory (`--keep-trajectories`) is the replay's.
 
 mod common;
 
@@ -159,6 +159,7 @@ fn a_replay_reproduces_its_run() {
         "--out",
         out.to_str().unwrap(),
         "--quiet",
+        "--keep-trajectories",
     ]);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
     let all = rows(&out);
@@ -199,6 +200,12 @@ fn a_replay_reproduces_its_run() {
         "{robustness} vs {replayed}"
     );
     assert!(replay.join("trajectory.svg").exists());
+    // `--keep-trajectories` kept the run's trajectory: the replay's `trajectory.csv`, exactly.
+    let kept = std::fs::read_to_string(out.join("trajectories").join(format!("run-{run}.csv")))
+        .expect("the kept trajectory");
+    let replayed = std::fs::read_to_string(replay.join("trajectory.csv")).unwrap();
+    assert!(kept.lines().count() > 100, "{kept}");
+    assert_eq!(kept, replayed);
 }
 
 #[test]
