@@ -835,3 +835,28 @@ fn random_task() -> impl Strategy<Value = Task> {
         b.build().unwrap()
     })
 }
+
+/// A ball's radius written `r^2` must not be negative (a parameter drawn negative in a sweep is
+/// an invalid scenario, not the ball of `|r|`); a negative constant elsewhere is an expression.
+#[test]
+fn a_negative_ball_radius_is_an_error() {
+    let e = error("G[0,6] (norm(p - [5,2])^2 >= (-1.5)^2)");
+    assert_eq!((e.line, e.column), (1, 30));
+    assert_eq!(
+        e.message,
+        "the ball's radius `(-1.5)^2` is -1.5: a radius must be ≥ 0"
+    );
+    let e = error("F[0,6] ((0 - 2)^2 >= norm(p)^2)");
+    assert_eq!(
+        e.message,
+        "the ball's radius `(0 - 2)^2` is -2: a radius must be ≥ 0"
+    );
+    let vars = vars().with_constant("r", bcbf::lang::Constant::Number(-0.5));
+    let e = parse_task("F[0,6] (norm(p - [2,4])^2 <= r^2)", &vars).unwrap_err();
+    assert_eq!(
+        e.message,
+        "the ball's radius `r^2` is -0.5: a radius must be ≥ 0"
+    );
+    // Not a ball: a negative number squared on its own is fine.
+    task("G[0,6] (px^2 >= (-1)^2)");
+}

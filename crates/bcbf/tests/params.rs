@@ -312,3 +312,16 @@ fn expression_models_read_parameters() {
     let c = load(&with_param, &stronger).unwrap();
     assert_ne!(brake(&a), brake(&c));
 }
+
+/// A radius parameter set (or drawn by a sweep) below zero makes the scenario invalid, with the
+/// task's located message, instead of meaning the ball of its absolute value.
+#[test]
+fn a_negative_radius_parameter_is_invalid() {
+    let e = load(PAPER_TOML, &["params.target1_radius=-0.5"]).unwrap_err();
+    let text = e.to_string();
+    assert!(
+        text.contains("the ball's radius `target1_radius^2` is -0.5: a radius must be ≥ 0"),
+        "{text}"
+    );
+    assert!(load(PAPER_TOML, &["params.target1_radius=0.5"]).is_ok());
+}

@@ -568,6 +568,21 @@ impl<'a> Compiler<'a> {
                 ),
             ));
         }
+        // A ball's radius, `‖q − c‖² ⋈ r²`, must not be negative: `r` is meant as a length (a
+        // parameter drawn negative in a sweep is an invalid scenario, not the ball of `|r|`).
+        for (side, other, node) in [(&r, &l, rhs), (&l, &r, lhs)] {
+            if let Some(radius) = negative_radius(side) {
+                if squared_distance(other).is_some() {
+                    return Err(self.err(
+                        node.span.start,
+                        format!(
+                            "the ball's radius `{}` is {radius}: a radius must be ≥ 0",
+                            self.src(&node.span)
+                        ),
+                    ));
+                }
+            }
+        }
         let states = self.vars.state_names();
         if let Some(mut p) = recognise(&names, &l, op, &r) {
             if p.resolve(states).is_ok() {
@@ -888,6 +903,16 @@ fn squared_distance(e: &Expr) -> Option<(Vec<usize>, Vec<f64>)> {
     let q = component_vector(arg)?;
     let zeros = vec![0.0; q.len()];
     Some((q, zeros))
+}
+
+/// `r` of `r^2` when it is a constant below 0.
+fn negative_radius(e: &Expr) -> Option<f64> {
+    if let Expr::Bin(BinOp::Pow, r, exponent) = e {
+        if **exponent == Expr::Num(2.0) {
+            return constant_scalar(r).filter(|r| *r < 0.0);
+        }
+    }
+    None
 }
 
 /// `r^2` with a constant `r ≠ 0` (radius `|r|`), or a constant `k > 0` whose square root squares
