@@ -22,16 +22,17 @@ def plant_step(x, u, h):
     return np.concatenate([p + v * h + 0.5 * u * h * h, v + u * h])
 
 
-def one_run(scenario):
+def one_run(scenario, into):
     filt = bcbf.SafetyFilter(scenario)
     dt = scenario.dt
     x = scenario.initial_state
     wall, inner = [], []
+    out = np.zeros(len(scenario.input_names)) if into else None
     for k in range(int(round(scenario.duration / dt))):
         t = k * dt
         u_ref = scenario.reference(t, x)
         start = time.perf_counter_ns()
-        u = filt.step(t, x, u_ref)
+        u = filt.step(t, x, u_ref, out)
         wall.append((time.perf_counter_ns() - start) / 1e3)
         inner.append(filt.last_report["step_us"])
         x = plant_step(x, u, dt)
@@ -42,17 +43,26 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--supervisor", default=None, help='controller.supervisor ("plan" or "none")')
+    parser.add_argument("--out", action="store_true", help="step into a preallocated array (out=)")
     args = parser.parse_args()
     overrides = {"controller.supervisor": args.supervisor} if args.supervisor else None
     scenario = bcbf.Scenario.paper(overrides)
-    walls, inners = zip(*(one_run(scenario) for _ in range(args.runs)))
+    walls, inners = zip(*(one_run(scenario, args.out) for _ in range(args.runs)))
     wall, inner = np.concatenate(walls), np.concatenate(inners)
+    # The timer's own cost: two back-to-back readings.
+    clock = []
+    for _ in range(10000):
+        a = time.perf_counter_ns()
+        clock.append((time.perf_counter_ns() - a) / 1e3)
+    timer = float(np.median(clock))
+    added = wall - inner
     print(f"{len(wall)} calls over {args.runs} runs of the paper scenario"
-          + (f" (supervisor {args.supervisor})" if args.supervisor else ""))
+          + (f" (supervisor {args.supervisor})" if args.supervisor else "")
+          + (" into out=" if args.out else ""))
     print(f"  step from Python: median {np.median(wall):.2f} µs")
     print(f"  step in Rust:     median {np.median(inner):.2f} µs")
-    print(f"  added per call:   median {np.median(wall - inner):.2f} µs, "
-          f"p95 {np.percentile(wall - inner, 95):.2f} µs")
+    print(f"  added per call:   median {np.median(added):.2f} µs, p95 {np.percentile(added, 95):.2f} µs"
+          f" (the timer itself: {timer:.2f} µs)")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 //! raises Python exceptions; what is computed, and every file and summary, comes from those
 //! crates, so that Python and the command give the same answers.
 
-use numpy::{PyArray1, PyReadonlyArray1, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
@@ -145,6 +145,19 @@ fn vector(
         });
         PyValueError::new_err(format!("{what} must be {want}, got {got}"))
     };
+    if let Ok(array) = value.cast::<PyArray1<f64>>() {
+        // SAFETY: the slice is copied out at once, with the GIL held, so no Python code (nor a
+        // Rust borrow made through numpy's borrow checking, which needs the GIL) can change the
+        // array while it is read. This skips the borrow bookkeeping on the common path.
+        if let Ok(slice) = unsafe { array.as_slice() } {
+            if len.is_some_and(|n| n != slice.len()) {
+                return Err(shape_error(format!("{} numbers", slice.len())));
+            }
+            out.clear();
+            out.extend_from_slice(slice);
+            return Ok(());
+        }
+    }
     let array: PyReadonlyArray1<'_, f64> = match value.extract() {
         Ok(a) => a,
         Err(_) => {
@@ -507,15 +520,18 @@ impl SafetyFilter {
     }
 
     /// One control step at time `t` with the measured state `x` and the reference input
-    /// `u_ref`: returns the filtered input. The first step after creation or `reset()` makes the
-    /// remaining-task supervisor's first plan, as `bcbf run` does before its loop. Releases the
-    /// GIL while the filter computes.
+    /// `u_ref`: returns the filtered input, in `out` when given (a writable contiguous float64
+    /// array of the input's length, which saves making a new array each step). The first step
+    /// after creation or `reset()` makes the remaining-task supervisor's first plan, as
+    /// `bcbf run` does before its loop. Releases the GIL while the filter computes.
+    #[pyo3(signature = (t, x, u_ref, out=None))]
     fn step<'py>(
         &self,
         py: Python<'py>,
         t: f64,
         x: &Bound<'py, PyAny>,
         u_ref: &Bound<'py, PyAny>,
+        out: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         if !t.is_finite() {
             return Err(PyValueError::new_err(format!(
@@ -535,6 +551,21 @@ impl SafetyFilter {
                 )));
             }
         }
+        // `out` is checked before the step, so that a refused call leaves the filter as it was.
+        let out = match out {
+            None => None,
+            Some(o) => {
+                let m = s.u.len();
+                let array = o.cast::<PyArray1<f64>>().map_err(|_| out_error(m))?;
+                let fits = array
+                    .try_readwrite()
+                    .is_ok_and(|mut w| w.as_slice_mut().is_ok_and(|slice| slice.len() == m));
+                if !fits {
+                    return Err(out_error(m));
+                }
+                Some(array)
+            }
+        };
         py.detach(|| {
             if !s.prepared {
                 s.filter.prepare(plant, t, &s.x);
@@ -547,7 +578,15 @@ impl SafetyFilter {
             s.t = t;
             s.stepped = true;
         });
-        Ok(PyArray1::from_slice(py, &s.u))
+        match out {
+            None => Ok(PyArray1::from_slice(py, &s.u)),
+            Some(array) => {
+                let mut target = array.try_readwrite().map_err(|_| out_error(s.u.len()))?;
+                let slice = target.as_slice_mut().map_err(|_| out_error(s.u.len()))?;
+                slice.copy_from_slice(&s.u);
+                Ok(array.clone())
+            }
+        }
     }
 
     /// What the last step did, as a dict: `t`, `active` parts (1-based), each Eventually backup's
@@ -631,6 +670,13 @@ impl SafetyFilter {
     fn input_names(&self) -> Vec<String> {
         self.scenario.plant.input_names().to_vec()
     }
+}
+
+/// The error of a `SafetyFilter.step` `out` that cannot take the input.
+fn out_error(m: usize) -> PyErr {
+    PyValueError::new_err(format!(
+        "out must be a writable contiguous float64 array of {m} numbers"
+    ))
 }
 
 /// The variables a task text may use: `names`, with `p` / `v` stacking `px, py[, pz]` /

@@ -133,3 +133,22 @@ def test_filters_step_in_threads():
         t.join()
     for r in results:
         np.testing.assert_array_equal(r, expected)
+
+
+def test_step_into_out():
+    scenario = bcbf.Scenario.paper()
+    a, b = bcbf.SafetyFilter(scenario), bcbf.SafetyFilter(scenario)
+    x = scenario.initial_state
+    out = np.full(2, np.nan)
+    returned = b.step(0.0, x, np.zeros(2), out)
+    assert returned is out or np.shares_memory(returned, out)
+    np.testing.assert_array_equal(out, a.step(0.0, x, np.zeros(2)))
+    for bad in [np.zeros(3), np.zeros(2, dtype=np.float32), np.zeros((2, 2))[:, 0], [0.0, 0.0]]:
+        with pytest.raises(ValueError, match="out must be a writable contiguous float64 array of 2 numbers"):
+            b.step(0.01, x, np.zeros(2), bad)
+        # A refused call leaves the filter as it was: its last step is still the one at t = 0.
+        assert b.last_report["t"] == 0.0
+    frozen = np.zeros(2)
+    frozen.flags.writeable = False
+    with pytest.raises(ValueError, match="out must be a writable"):
+        b.step(0.02, x, np.zeros(2), frozen)

@@ -88,8 +88,15 @@ class SafetyFilter:
     """The safety filter of a scenario, for a control loop the user owns."""
 
     def __init__(self, scenario: Scenario) -> None: ...
-    def step(self, t: float, x: ArrayLike, u_ref: ArrayLike) -> npt.NDArray[np.float64]:
-        """One control step: the filtered input for the measured state ``x`` and reference ``u_ref``."""
+    def step(
+        self,
+        t: float,
+        x: ArrayLike,
+        u_ref: ArrayLike,
+        out: Optional[npt.NDArray[np.float64]] = None,
+    ) -> npt.NDArray[np.float64]:
+        """One control step: the filtered input for the measured state ``x`` and reference ``u_ref``
+        (written into ``out`` when given)."""
     @property
     def last_report(self) -> Optional[dict[str, Any]]:
         """What the last step did (active parts, backups, QP, fallbacks, supervisor, timings in µs)."""
