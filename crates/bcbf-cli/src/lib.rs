@@ -227,7 +227,9 @@ pub struct RunOptions {
     /// Run the closed loop this many times in all (≥ 1; a fresh filter each time); the outputs
     /// are the first run's and the timings are pooled.
     pub repeat: usize,
-    /// Say nothing on the terminal (no progress bar, no figure lines).
+    /// Say nothing on the terminal (no progress bar, no figure lines). The warnings about Always
+    /// parts violated at their window's start are in the summary's `warnings`; `bcbf run` prints
+    /// them too.
     pub quiet: bool,
 }
 
@@ -292,11 +294,6 @@ pub fn run_scenario(
         }
     };
     let (verdict, stats, plot_run) = finished;
-    for w in &stats.end.window_start_violations {
-        if !options.quiet {
-            eprintln!("bcbf: warning: {w}");
-        }
-    }
     let mut timings = summary::RepeatTimings::default();
     timings.add(&stats.timings);
     for _ in 1..options.repeat {
@@ -369,6 +366,9 @@ pub fn run(
         quiet,
     };
     let outcome = run_scenario(&scenario, &source_name(&path), RunFiles::Dir(out), &options)?;
+    for w in &outcome.stats.end.window_start_violations {
+        eprintln!("bcbf: warning: {w}");
+    }
     if quiet {
         println!("{}", summary::verdict_line(&outcome.verdict));
     } else {
