@@ -236,6 +236,7 @@ fn main() -> ExitCode {
                         keep_trajectories,
                         quiet,
                         certify,
+                        handle_ctrl_c: true,
                     }),
                     None => Err(anyhow::anyhow!("sweep needs a sweep file: bcbf sweep FILE")),
                 },

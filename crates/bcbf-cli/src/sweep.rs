@@ -72,6 +72,9 @@ pub struct SweepOptions {
     pub quiet: bool,
     /// `--certify`: the planner's `plan` and `safety_plan` columns.
     pub certify: bool,
+    /// Stop cleanly on Ctrl-C (SIGINT), keeping the finished rows: the command's behaviour. A
+    /// host with its own SIGINT handling (the Python interpreter) leaves it off.
+    pub handle_ctrl_c: bool,
 }
 
 /// A loaded sweep with what identifies it.
@@ -622,7 +625,9 @@ pub fn sweep(opts: &SweepOptions) -> Result<bool> {
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
+    if opts.handle_ctrl_c {
+        let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
+    }
     let runs_path = opts.out.join("runs.csv");
     let mut csv_out = csv::Writer::from_path(&runs_path)
         .with_context(|| format!("cannot write {}", runs_path.display()))?;

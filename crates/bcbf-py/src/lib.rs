@@ -24,7 +24,7 @@ pyo3::create_exception!(
     bcbf,
     ScenarioError,
     PyValueError,
-    "An invalid scenario: its TOML, a field's value, or an override; the message names the file and the key."
+    "An invalid scenario or sweep file: its TOML, a field's value, or an override; the message names the file and the key."
 );
 
 /// The `bcbf` library's version.
@@ -461,6 +461,89 @@ fn run(
     })
 }
 
+/// What `bcbf.sweep` returns.
+#[pyclass(module = "bcbf", frozen, get_all)]
+struct SweepResult {
+    /// Whether every judged run is satisfied (no run violated, none stopped with an error).
+    all_satisfied: bool,
+    /// The content of the sweep's `summary.json`, as a dict.
+    summary: Py<PyAny>,
+    /// `runs.csv`: a dict of 1-D arrays keyed by column, one entry per run.
+    runs: Py<PyAny>,
+}
+
+#[pymethods]
+impl SweepResult {
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let n = self
+            .summary
+            .bind(py)
+            .get_item("runs")
+            .map_or_else(|_| "?".to_string(), |v| v.to_string());
+        format!(
+            "SweepResult(runs={n}, all_satisfied={})",
+            if self.all_satisfied { "True" } else { "False" }
+        )
+    }
+}
+
+/// Runs a sweep file as `bcbf sweep FILE --out OUT` does (docs/sweep.md), writing the same
+/// `runs.csv`, `summary.json`, `sweep.html` and figures into `out`. `runs`, `seed`, `jobs`,
+/// `shard` (`(index, count)`, index counted from 0), `keep_trajectories` and `certify` are the
+/// command's options. Ctrl-C is not caught during the sweep: it takes effect when it returns.
+#[pyfunction]
+#[pyo3(signature = (file, out, runs=None, seed=None, jobs=None, shard=None, keep_trajectories=false, certify=false))]
+#[allow(clippy::too_many_arguments)]
+fn sweep(
+    py: Python<'_>,
+    file: PathBuf,
+    out: PathBuf,
+    runs: Option<usize>,
+    seed: Option<u64>,
+    jobs: Option<usize>,
+    shard: Option<(usize, usize)>,
+    keep_trajectories: bool,
+    certify: bool,
+) -> PyResult<SweepResult> {
+    let shard = match shard {
+        None => bcbf_cli::sweep::Shard { index: 0, count: 1 },
+        Some((index, count)) => format!("{index}/{count}")
+            .parse()
+            .map_err(|e: String| PyValueError::new_err(format!("shard: {e}")))?,
+    };
+    if runs == Some(0) || jobs == Some(0) {
+        return Err(PyValueError::new_err("runs and jobs must be at least 1"));
+    }
+    std::fs::metadata(&file)?;
+    let options = bcbf_cli::sweep::SweepOptions {
+        file,
+        runs,
+        seed,
+        jobs,
+        shard,
+        out: out.clone(),
+        keep_trajectories,
+        quiet: true,
+        certify,
+        handle_ctrl_c: false,
+    };
+    let all_satisfied = py
+        .detach(|| bcbf_cli::sweep::sweep(&options))
+        .map_err(|e| ScenarioError::new_err(format!("{e:#}")))?;
+    let read = |name: &str| {
+        std::fs::read_to_string(out.join(name)).map_err(|e| {
+            PyRuntimeError::new_err(format!("cannot read {}: {e}", out.join(name).display()))
+        })
+    };
+    let summary: serde_json::Value = serde_json::from_str(&read("summary.json")?)
+        .map_err(|e| PyRuntimeError::new_err(format!("reading the sweep's summary.json: {e}")))?;
+    Ok(SweepResult {
+        all_satisfied,
+        summary: to_python(py, &summary)?,
+        runs: table_dict(py, &read("runs.csv")?)?,
+    })
+}
+
 /// What the filter keeps between calls: the Rust filter and reused buffers.
 struct FilterState {
     filter: bcbf::filter::SafetyFilter,
@@ -764,6 +847,8 @@ fn _bcbf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Scenario>()?;
     m.add_class::<SafetyFilter>()?;
     m.add_class::<RunResult>()?;
+    m.add_class::<SweepResult>()?;
+    m.add_function(wrap_pyfunction!(sweep, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(monitor, m)?)?;
     m.add_function(wrap_pyfunction!(parse_task, m)?)?;

@@ -136,3 +136,42 @@ def test_every_shipped_scenario_loads():
         scenario = bcbf.Scenario.from_file(path)
         assert scenario.check()["task"] == scenario.task
         assert bcbf.parse_task(scenario.task, scenario.state_names) == scenario.task, path
+
+
+def test_sweep_equals_the_command(tmp_path, bcbf_bin):
+    from conftest import ROOT
+
+    sweep_file = ROOT / "sweeps" / "paper_start.toml"
+    result = bcbf.sweep(sweep_file, tmp_path / "py", runs=3, seed=5, jobs=1, shard=(0, 1))
+    done = run_cli(bcbf_bin, "sweep", str(sweep_file), "--runs", "3", "--seed", "5", "--quiet",
+                   "--out", str(tmp_path / "cli"))
+    assert done.returncode in (0, 1), done.stderr
+    cli = json.loads((tmp_path / "cli" / "summary.json").read_text())
+    assert result.summary["runs"] == cli["runs"] == 3
+    assert result.summary["satisfied"] == cli["satisfied"]
+    assert result.all_satisfied == (done.returncode == 0)
+    cli_rows = (tmp_path / "cli" / "runs.csv").read_text().splitlines()
+    assert list(result.runs) == cli_rows[0].split(",")
+    # Rows are written as runs finish: compare them by run number.
+    cli_runs = np.genfromtxt(tmp_path / "cli" / "runs.csv", delimiter=",", names=True)
+    assert sorted(result.runs["run"]) == [0, 1, 2]
+    mine = dict(zip(result.runs["run"], result.runs["robustness"]))
+    theirs = dict(zip(cli_runs["run"], cli_runs["robustness"]))
+    assert mine == theirs
+    assert (tmp_path / "py" / "sweep.html").exists()
+    with pytest.raises(ValueError, match="shard"):
+        bcbf.sweep(sweep_file, tmp_path / "bad", shard=(3, 2))
+    with pytest.raises(bcbf.ScenarioError, match="nope"):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(f'scenario = "{ROOT / "scenarios" / "paper.toml"}"\nruns = 1\nseed = 1\n'
+                       '[vary]\n"nope" = { choice = [1] }\n')
+        bcbf.sweep(bad, tmp_path / "bad")
+
+
+def test_an_expression_model_from_python():
+    scenario = bcbf.Scenario.from_file(
+        SCENARIOS / "custom_robot.toml", overrides={"model.constants.brake_gain": 3.0}
+    )
+    assert "brake_gain = 3.0" in scenario.to_toml()
+    assert "brake_gain = 3.0" not in bcbf.Scenario.from_file(SCENARIOS / "custom_robot.toml").to_toml()
+    assert scenario.check()["model"] == "expression"

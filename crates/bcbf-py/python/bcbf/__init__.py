@@ -16,11 +16,13 @@ from ._bcbf import (
     SafetyFilter,
     Scenario,
     ScenarioError,
+    SweepResult,
     TaskError,
     __version__,
     monitor,
     parse_task,
     run,
+    sweep,
 )
 
 __all__ = [
@@ -28,9 +30,11 @@ __all__ = [
     "SafetyFilter",
     "Scenario",
     "ScenarioError",
+    "SweepResult",
     "TaskError",
     "__version__",
     "monitor",
     "parse_task",
     "run",
+    "sweep",
 ]

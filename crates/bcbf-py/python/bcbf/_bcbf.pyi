@@ -19,7 +19,7 @@ class TaskError(ValueError):
     column: int
 
 class ScenarioError(ValueError):
-    """An invalid scenario: its TOML, a field's value or an override, named in the message."""
+    """An invalid scenario or sweep file: its TOML, a field's value or an override, named in the message."""
 
 class Scenario:
     """A loaded, validated scenario (a TOML file as ``bcbf run`` reads it)."""
@@ -83,6 +83,27 @@ def run(
     scenario: Scenario, out: Optional[Union[str, PathLike[str]]] = None, plots: bool = False
 ) -> RunResult:
     """Simulates and verifies ``scenario`` as ``bcbf run`` does; ``out`` writes the same files."""
+
+class SweepResult:
+    """What ``bcbf.sweep`` returns."""
+
+    all_satisfied: bool
+    summary: dict[str, Any]
+    """The content of the sweep's ``summary.json``."""
+    runs: dict[str, npt.NDArray[Any]]
+    """``runs.csv`` as 1-D arrays keyed by column, one entry per run."""
+
+def sweep(
+    file: Union[str, PathLike[str]],
+    out: Union[str, PathLike[str]],
+    runs: Optional[int] = None,
+    seed: Optional[int] = None,
+    jobs: Optional[int] = None,
+    shard: Optional[tuple[int, int]] = None,
+    keep_trajectories: bool = False,
+    certify: bool = False,
+) -> SweepResult:
+    """Runs a sweep file as ``bcbf sweep FILE --out OUT`` does; writes the same files into ``out``."""
 
 class SafetyFilter:
     """The safety filter of a scenario, for a control loop the user owns."""
