@@ -266,44 +266,32 @@ pub fn run_scenario(
         )
     });
     let progress = progress_bar(steps, options.quiet);
-    let simulate = |sink: &mut dyn bcbf::sim::RunSink, filter: &mut bcbf::filter::SafetyFilter| {
-        scenario
-            .simulate_with(filter, sink)
-            .with_context(|| format!("{source}: simulating"))
-    };
-    let (end, finished, tables) = match files {
+    let (verdict, stats, plot_run, tables) = match files {
         RunFiles::Dir(out) => {
             std::fs::create_dir_all(out)
                 .with_context(|| format!("cannot create output directory {}", out.display()))?;
-            let mut writer = output::RunWriter::create(out, &scenario.task, shape, keep, progress)?;
-            let end = simulate(&mut writer, &mut filter)?;
-            let final_state = end.final_state.clone();
-            let (verdict, stats, plot_run, _) = writer.finish(end)?;
-            (final_state, (verdict, stats, plot_run), None)
+            let writer = output::RunWriter::create(out, &scenario.task, shape, keep, progress)?;
+            let (verdict, stats, plot_run, _) = stream(scenario, source, &mut filter, writer)?;
+            (verdict, stats, plot_run, None)
         }
         RunFiles::Memory => {
-            let mut writer = output::RunWriter::in_memory(&scenario.task, shape, progress)?;
-            let end = simulate(&mut writer, &mut filter)?;
-            let final_state = end.final_state.clone();
-            let (verdict, stats, plot_run, buffers) = writer.finish(end)?;
-            (
-                final_state,
-                (verdict, stats, plot_run),
-                Some(output::RunTables::from_buffers(buffers)?),
-            )
+            let writer = output::RunWriter::in_memory(&scenario.task, shape, progress)?;
+            let (verdict, stats, plot_run, buffers) =
+                stream(scenario, source, &mut filter, writer)?;
+            let tables = output::RunTables::from_buffers(buffers)?;
+            (verdict, stats, plot_run, Some(tables))
         }
     };
-    let (verdict, stats, plot_run) = finished;
     let mut timings = summary::RepeatTimings::default();
     timings.add(&stats.timings);
     for _ in 1..options.repeat {
         let mut sink = output::TimingsOnly::default();
         let again = scenario.simulate_with(&mut scenario.filter()?, &mut sink)?;
         anyhow::ensure!(
-            again.final_state == end,
+            again.final_state == stats.end.final_state,
             "a repeated run ended elsewhere ({:?} against {:?}): the closed loop is not deterministic",
             again.final_state,
-            end
+            stats.end.final_state
         );
         timings.add(&sink.timings);
     }
@@ -325,6 +313,25 @@ pub fn run_scenario(
         timings,
         plot_run,
     })
+}
+
+/// The scenario's closed loop with `filter`, streamed into `writer`, and what the writer leaves.
+#[allow(clippy::type_complexity)]
+fn stream<W: std::io::Write>(
+    scenario: &Scenario,
+    source: &str,
+    filter: &mut bcbf::filter::SafetyFilter,
+    mut writer: output::RunWriter<W>,
+) -> Result<(
+    monitor::Verdict,
+    summary::RunStats,
+    Option<bcbf::sim::Run>,
+    [W; 4],
+)> {
+    let end = scenario
+        .simulate_with(filter, &mut writer)
+        .with_context(|| format!("{source}: simulating"))?;
+    writer.finish(end)
 }
 
 /// Draws the figures and `report.html` of a run written to `out` by [`run_scenario`] with

@@ -43,6 +43,20 @@ def test_own_loop_reproduces_the_run():
     np.testing.assert_allclose(final, result.summary["final_state"], rtol=0, atol=1e-9)
 
 
+def test_own_loop_reproduces_the_command_file(tmp_path, bcbf_bin):
+    from conftest import run_cli
+
+    done = run_cli(bcbf_bin, "run", "--no-plots", "--quiet", "--out", str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    cli = np.genfromtxt(tmp_path / "trajectory.csv", delimiter=",", names=True)
+    scenario = bcbf.Scenario.paper()
+    xs, us, _ = own_loop(scenario, bcbf.SafetyFilter(scenario))
+    run_x = np.column_stack([cli[n] for n in scenario.state_names])[:-1]
+    run_u = np.column_stack([cli[n] for n in scenario.input_names])[:-1]
+    np.testing.assert_allclose(xs, run_x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(us, run_u, rtol=0, atol=1e-9)
+
+
 def test_reset_starts_again():
     scenario = bcbf.Scenario.paper()
     filt = bcbf.SafetyFilter(scenario)
