@@ -11,7 +11,8 @@
 //!
 //! `paper/step` uses the default conic solver (the structured interior point, `ConicSolver::Ipm`)
 //! and the default remaining-task supervisor; `paper/step_without_supervisor` replays the filter
-//! alone (`controller.supervisor = "none"`);
+//! alone (`controller.supervisor = "none"`); `paper/prepare` times the supervisor's first plan,
+//! made before the loop (`SafetyFilter::prepare`);
 //! `paper/step_clarabel` replays the same steps with Clarabel alone
 //! (`controller.solver.conic`). `nonlinear/unicycle_step`
 //! replays `scenarios/unicycle.toml` (the kinematic unicycle, RK4 with dual-number Jacobians);
@@ -30,7 +31,7 @@ use bcbf::settings::{InputBounds, Settings, SolverSettings};
 use bcbf::sim::{simulate, Reference, Sinusoid};
 use bcbf::solver::{ConicSolver, QpSolver};
 use bcbf::spec::{Predicate, Task};
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion};
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
@@ -257,6 +258,14 @@ fn paper(c: &mut Criterion) {
     );
     c.bench_function("paper/step_without_supervisor", |b| {
         b.iter_custom(|iters| alone.time_steps(iters))
+    });
+    // The supervisor's first plan, made before the loop (`SafetyFilter::prepare`).
+    c.bench_function("paper/prepare", |b| {
+        b.iter_batched(
+            || case.filter(),
+            |mut filter| black_box(filter.prepare(&case.plant, 0.0, &[0.0; 4])),
+            BatchSize::SmallInput,
+        )
     });
     bench_backup(c, &case);
     bench_sensitivity(c, &case);

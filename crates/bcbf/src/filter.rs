@@ -668,8 +668,6 @@ impl SafetyFilter {
         let supervisor = (settings.supervisor == SupervisorMode::Plan).then(|| {
             // Until the run's duration is known (set_run_duration), the task's end on the
             // control grid.
-            let end = task.parts().iter().map(|p| p.b).fold(0.0, f64::max);
-            let duration = (end / settings.dt - 1e-9).ceil().max(1.0) * settings.dt;
             Supervisor::new(
                 plant,
                 task.clone(),
@@ -677,7 +675,7 @@ impl SafetyFilter {
                 settings.solver.clone(),
                 settings.dt,
                 settings.substeps,
-                duration,
+                f64::INFINITY,
             )
         });
         Ok(SafetyFilter {
@@ -702,8 +700,9 @@ impl SafetyFilter {
         })
     }
 
-    /// The run's duration, which the remaining-task supervisor plans to (by default the task's
-    /// last window end on the control grid); a no-op without a supervisor.
+    /// The run's duration: the remaining-task supervisor plans to its end or to the task's last
+    /// window end on the control grid, whichever comes first (by default the latter;
+    /// [`crate::supervisor::planned_duration`]); a no-op without a supervisor.
     pub fn set_run_duration(&mut self, duration: f64) {
         if let Some(supervisor) = &mut self.supervisor {
             supervisor.set_duration(duration);

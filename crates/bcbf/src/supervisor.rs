@@ -121,6 +121,16 @@ fn combine(op: Temporal, a: f64, b: f64) -> f64 {
 /// sample by sample (the candidate rejoins the plan there to rounding, see `quick`).
 const REJOIN_MARGIN: f64 = 1e-6;
 
+/// How far the supervisor plans in a run of `duration` seconds: to the run's end or to the
+/// task's last window end on the control grid (`⌈b/dt⌉·dt`), whichever comes first. Nothing is
+/// open after the task's end, so a run longer than its task costs no more per step, and the
+/// plans' memory is that of the task's length, not the run's.
+pub fn planned_duration(task: &Task, dt: f64, duration: f64) -> f64 {
+    let end = task.parts().iter().map(|p| p.b).fold(0.0, f64::max);
+    let grid_end = (end / dt - 1e-9).ceil().max(1.0) * dt;
+    duration.min(grid_end)
+}
+
 /// The remaining-task supervisor of one run (see the module docs).
 #[derive(Debug, Clone)]
 pub struct Supervisor {
@@ -177,7 +187,7 @@ impl Supervisor {
     pub const REJOIN_STEPS: usize = 10;
 
     /// A supervisor for `task` on `plant`, for a run of `duration` seconds sampled at `dt` with
-    /// `substeps` integration steps per period.
+    /// `substeps` integration steps per period (it plans to [`planned_duration`]).
     pub fn new<P: Plant + ?Sized>(
         plant: &P,
         task: Task,
@@ -188,6 +198,7 @@ impl Supervisor {
         duration: f64,
     ) -> Self {
         let (n, m) = (plant.state_dim(), plant.input_dim());
+        let duration = planned_duration(&task, dt, duration);
         let steps = crate::sim::step_count(duration, dt, crate::sim::MAX_STEPS).unwrap_or(0);
         let parts = task.parts().len();
         let rejoin_steps = Self::REJOIN_STEPS;
@@ -240,8 +251,10 @@ impl Supervisor {
         }
     }
 
-    /// The run's duration (the supervisor plans to its end, sampled as the run is).
+    /// The run's duration. The supervisor plans to its end or to the task's last window end on
+    /// the control grid, whichever comes first ([`planned_duration`]).
     pub fn set_duration(&mut self, duration: f64) {
+        let duration = planned_duration(&self.task, self.dt, duration);
         let steps = crate::sim::step_count(duration, self.dt, crate::sim::MAX_STEPS).unwrap_or(0);
         self.duration = duration;
         self.steps = steps;
@@ -250,6 +263,11 @@ impl Supervisor {
             *track = Track::new(steps, self.n, self.m, parts);
         }
         self.reset();
+    }
+
+    /// The control steps the supervisor plans over ([`planned_duration`] on the control grid).
+    pub fn planned_steps(&self) -> usize {
+        self.steps
     }
 
     /// What the checks cost so far.

@@ -173,3 +173,39 @@ fn plant_unlike_the_model_is_handled() {
         "{f:?}"
     );
 }
+
+/// A run longer than its task: the supervisor plans to the task's end only, so the run is the
+/// default run over the task's 6 s, and after the task nothing is changed.
+#[test]
+fn a_run_longer_than_its_task_is_the_task_run_then_the_reference() {
+    let scenario = Scenario::paper().unwrap();
+    let long = Scenario::from_toml(
+        bcbf::scenario::PAPER_TOML,
+        "paper.toml",
+        &["duration=20".to_string()],
+    )
+    .unwrap();
+    assert_eq!(
+        bcbf::supervisor::planned_duration(&long.task, long.settings.dt, long.duration),
+        6.0
+    );
+    assert_eq!(
+        bcbf::supervisor::planned_duration(&long.task, long.settings.dt, 2.5),
+        2.5
+    );
+    let run = scenario.simulate(&mut scenario.filter().unwrap()).unwrap();
+    let mut long_filter = long.filter().unwrap();
+    let long_run = long.simulate(&mut long_filter).unwrap();
+    assert_eq!(long_filter.supervisor().unwrap().planned_steps(), 600);
+    assert_eq!(run.steps.len(), 600);
+    assert_eq!(long_run.steps.len(), 2000);
+    for (a, b) in run.steps.iter().zip(&long_run.steps) {
+        assert_eq!((a.t, &a.x, &a.u), (b.t, &b.x, &b.u));
+    }
+    for s in &long_run.steps[600..] {
+        assert_eq!(s.u, s.u_ref, "at t = {}", s.t);
+    }
+    let verdict =
+        bcbf::monitor::evaluate(&long.task, &long_run.sample_times, &long_run.samples).unwrap();
+    assert!(verdict.satisfied, "{verdict:?}");
+}
