@@ -19,6 +19,11 @@
 //! `nonlinear/unicycle_step_expression` replays the same steps with the unicycle written as an
 //! expression model.
 //!
+//! `paper/*` run the defaults (the remaining-task supervisor included, its first plan made
+//! untimed before each window, as a run makes it before its loop); `scaling/*`, `feedback/step`
+//! and `nonlinear/*` the filter alone (`controller.supervisor = "none"`), whose own step they
+//! measure.
+//!
 //! Run with `cargo bench -p bcbf --bench step`; see BENCHMARKS.md for the figures.
 
 use bcbf::backup::{BackupPlan, MpcBackup, Schedule};
@@ -91,6 +96,15 @@ impl Case {
         self.filter_with(&self.settings.solver)
     }
 
+    /// [`Case::filter_with`], prepared at the window's first instant as a run is before its loop
+    /// (`SafetyFilter::prepare`: the supervisor's first plan, untimed).
+    fn prepared_with(&self, solver: &SolverSettings) -> SafetyFilter {
+        let mut filter = self.filter_with(solver);
+        let (t, x, _) = &self.steps[0];
+        filter.prepare(&self.plant, *t, x);
+        filter
+    }
+
     /// The case's filter with other solvers.
     fn filter_with(&self, solver: &SolverSettings) -> SafetyFilter {
         let settings = Settings {
@@ -106,7 +120,8 @@ impl Case {
         .expect("a valid scenario")
     }
 
-    /// Simulates the closed loop and keeps its first `window` control instants.
+    /// Simulates the closed loop (which prepares the filter) and keeps its first `window` control
+    /// instants.
     fn record(&mut self, window: usize) {
         let mut filter = self.filter();
         let duration = window as f64 * self.settings.dt;
@@ -131,13 +146,13 @@ impl Case {
 
     /// [`Case::time_steps`] with other solvers, on the same recorded control instants.
     fn time_steps_with(&self, iters: u64, solver: &SolverSettings) -> Duration {
-        let mut filter = self.filter_with(solver);
+        let mut filter = self.prepared_with(solver);
         let mut u = vec![0.0; 2];
         let mut total = Duration::ZERO;
         let mut i = 0;
         for _ in 0..iters {
             if i == self.steps.len() {
-                filter = self.filter_with(solver);
+                filter = self.prepared_with(solver);
                 i = 0;
             }
             let (t, x, u_ref) = &self.steps[i];
@@ -275,12 +290,22 @@ fn paper(c: &mut Criterion) {
 /// The first second of the paper scenario (target 1's backup, from its cold start) in each family.
 const FAMILY_WINDOW: usize = 100;
 
+/// The default settings without the remaining-task supervisor: the scaling families, the feedback
+/// backups and the nonlinear models measure the filter's own step (its backups and QP), which the
+/// supervisor's rollouts and planner searches would otherwise dominate.
+fn alone() -> Settings {
+    Settings {
+        supervisor: bcbf::settings::SupervisorMode::None,
+        ..Settings::defaults(2)
+    }
+}
+
 fn scaling(c: &mut Criterion) {
     let mut group = c.benchmark_group("scaling/stages");
     for k in [10, 20, 40, 80] {
         let settings = Settings {
             stages: k,
-            ..Settings::defaults(2)
+            ..alone()
         };
         let case = Case::paper(settings, 0, 0, FAMILY_WINDOW);
         group.bench_function(BenchmarkId::from_parameter(k), |b| {
@@ -290,7 +315,7 @@ fn scaling(c: &mut Criterion) {
     group.finish();
     let mut group = c.benchmark_group("scaling/always_parts");
     for parts in [1, 4, 16, 64] {
-        let case = Case::paper(Settings::defaults(2), parts - 1, 0, FAMILY_WINDOW);
+        let case = Case::paper(alone(), parts - 1, 0, FAMILY_WINDOW);
         group.bench_function(BenchmarkId::from_parameter(parts), |b| {
             b.iter_custom(|iters| case.time_steps(iters))
         });
@@ -298,7 +323,7 @@ fn scaling(c: &mut Criterion) {
     group.finish();
     let mut group = c.benchmark_group("scaling/eventually_parts");
     for parts in [1, 2, 4, 8] {
-        let case = Case::paper(Settings::defaults(2), 0, parts - 1, FAMILY_WINDOW);
+        let case = Case::paper(alone(), 0, parts - 1, FAMILY_WINDOW);
         group.bench_function(BenchmarkId::from_parameter(parts), |b| {
             b.iter_custom(|iters| case.time_steps(iters))
         });
@@ -307,11 +332,12 @@ fn scaling(c: &mut Criterion) {
 }
 
 /// The whole paper scenario (600 steps) with feedback backups for both targets
-/// (`controller.feedback_parts = [2, 3]`), against the same scenario with MPC backups in `paper/step`.
+/// (`controller.feedback_parts = [2, 3]`), the filter alone, against the same scenario with MPC
+/// backups in `paper/step_without_supervisor`.
 fn feedback(c: &mut Criterion) {
     let settings = Settings {
         feedback_parts: vec![2, 3],
-        ..Settings::defaults(2)
+        ..alone()
     };
     let case = Case::paper(settings, 0, 0, 600);
     c.bench_function("feedback/step", |b| {
@@ -333,11 +359,13 @@ brake = ["0", "0"]
 
 /// The whole closed loop of `scenarios/unicycle.toml` (600 steps), replayed as the paper's is,
 /// with the built-in model (`nonlinear/unicycle_step`) and with the same model written as
-/// expressions (`nonlinear/unicycle_step_expression`), on the same recorded steps.
+/// expressions (`nonlinear/unicycle_step_expression`), on the same recorded steps; the filter
+/// alone (`controller.supervisor = "none"`).
 fn nonlinear(c: &mut Criterion) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scenarios/unicycle.toml");
     let text = std::fs::read_to_string(path).expect("the shipped unicycle scenario");
-    let scenario = Scenario::from_toml::<&str>(&text, path, &[]).expect("a valid scenario");
+    let sets = ["controller.supervisor=\"none\"".to_string()];
+    let scenario = Scenario::from_toml(&text, path, &sets).expect("a valid scenario");
     let run = scenario
         .simulate(&mut scenario.filter().expect("a valid filter"))
         .expect("the run completes");
@@ -348,8 +376,8 @@ fn nonlinear(c: &mut Criterion) {
             .find("\n[")
             .expect("a table after [model]");
     let expression_text = format!("{}{UNICYCLE_EXPRESSION}\n{}", &text[..start], &text[end..]);
-    let expression = Scenario::from_toml::<&str>(&expression_text, path, &[])
-        .expect("a valid expression scenario");
+    let expression =
+        Scenario::from_toml(&expression_text, path, &sets).expect("a valid expression scenario");
     for (name, scenario) in [
         ("nonlinear/unicycle_step", &scenario),
         ("nonlinear/unicycle_step_expression", &expression),

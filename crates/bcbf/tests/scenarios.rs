@@ -26,6 +26,53 @@ fn run_scenario(file: &str) {
         }
     }
     assert!(run.window_start_violations.is_empty());
+    let header = header_fallbacks(&text).unwrap_or_else(|e| panic!("{file}: {e}"));
+    let counted: Vec<(String, usize)> = run
+        .fallbacks
+        .entries()
+        .iter()
+        .filter(|(_, n)| *n > 0)
+        .map(|(name, n)| (name.to_string(), *n))
+        .collect();
+    assert_eq!(
+        header, counted,
+        "{file}: the header's fallbacks under the defaults are not the run's"
+    );
+}
+
+/// The fallback counts a scenario file's header gives for its run under the defaults: the text
+/// after `Fallbacks under the defaults (bcbf run):` up to the first `(`, `;` or `.`, over as many
+/// comment lines as it takes — `none`, or `name N, name N, ...` in the order of
+/// `FallbackCounts::entries`.
+fn header_fallbacks(text: &str) -> Result<Vec<(String, usize)>, String> {
+    const KEY: &str = "Fallbacks under the defaults (bcbf run):";
+    let comments: String = text
+        .lines()
+        .take_while(|l| l.starts_with('#') || l.trim().is_empty())
+        .map(|l| l.trim_start_matches('#').trim())
+        .collect::<Vec<_>>()
+        .join(" ");
+    let at = comments
+        .find(KEY)
+        .ok_or_else(|| format!("no `{KEY}` in the header"))?;
+    let rest = &comments[at + KEY.len()..];
+    let end = rest.find(['(', ';', '.']).unwrap_or(rest.len());
+    let list = rest[..end].trim();
+    if list == "none" {
+        return Ok(Vec::new());
+    }
+    list.split(',')
+        .map(|item| {
+            let (name, n) = item
+                .trim()
+                .rsplit_once(' ')
+                .ok_or_else(|| format!("`{item}` is not `name count`"))?;
+            let n = n
+                .parse()
+                .map_err(|_| format!("`{n}` in `{item}` is not a count"))?;
+            Ok((name.to_string(), n))
+        })
+        .collect()
 }
 
 #[test]
