@@ -175,3 +175,31 @@ def test_an_expression_model_from_python():
     assert "brake_gain = 3.0" in scenario.to_toml()
     assert "brake_gain = 3.0" not in bcbf.Scenario.from_file(SCENARIOS / "custom_robot.toml").to_toml()
     assert scenario.check()["model"] == "expression"
+
+
+def test_the_readme_snippet_says_what_the_package_does():
+    """The README's Python example: its scenario and overrides give the result its comment shows,
+    and `parse_task` prints what its comment shows."""
+    import ast
+    import re
+
+    from conftest import ROOT
+
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index("```python\nimport bcbf\n") :]
+    block = block[: block.index("```\n", 10)]
+    load = re.search(r'Scenario\.from_file\("([^"]+)", overrides=(\{.*\})\)', block)
+    assert load, block
+    scenario = bcbf.Scenario.from_file(
+        str(ROOT / load.group(1)), overrides=ast.literal_eval(load.group(2))
+    )
+    shown = re.search(
+        r"result\.satisfied, result\.robustness +# \((True|False), ([0-9.]+)\.\.\.\)", block
+    )
+    assert shown, block
+    result = bcbf.run(scenario)
+    assert str(result.satisfied) == shown.group(1)
+    assert str(result.robustness).startswith(shown.group(2)), result.robustness
+    task = re.search(r"bcbf\.parse_task\(\"([^\"]+)\"\) +# '([^']+)'", block)
+    assert task, block
+    assert str(bcbf.parse_task(task.group(1))) == task.group(2)
