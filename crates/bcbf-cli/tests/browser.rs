@@ -12,6 +12,9 @@
 //! `skipped: the browser test (...)` to the test run's stderr, which `cargo test` shows even for a
 //! passing test, and appends the line to `skipped-tests.txt` in Cargo's temporary directory for
 //! integration tests (`target/tmp/`), from which `.ci/run` prints a summary.
+//!
+//! The pipe is set up with Linux's `pipe2` and `dup2`, so the test is built on Linux only.
+#![cfg(target_os = "linux")]
 
 use base64::Engine;
 use serde_json::{json, Value};
@@ -244,7 +247,10 @@ impl Browser {
 
     /// Opens `url` and waits for its load event.
     fn goto(&mut self, url: &str) -> Result<(), String> {
-        self.call("Page.navigate", json!({"url": url}))?;
+        let navigated = self.call("Page.navigate", json!({"url": url}))?;
+        if let Some(error) = navigated["errorText"].as_str().filter(|e| !e.is_empty()) {
+            return Err(format!("{url} did not load: {error}"));
+        }
         let deadline = Instant::now() + LIMIT;
         loop {
             let message = self.next_message(deadline, &format!("the load of {url}"))?;
@@ -507,7 +513,12 @@ fn sweep_page(browser: &mut Browser, page: &Path) -> Checked {
         return Err(format!("sweep figures: {boxes:?}"));
     }
     let shot = browser.screenshot()?;
-    check_not_blank(&shot)
+    check_not_blank(&shot)?;
+    let errors = browser.take_errors();
+    if !errors.is_empty() {
+        return Err(format!("console errors on the sweep page: {errors:?}"));
+    }
+    Ok(())
 }
 
 fn distance(a: &Value, b: &Value) -> f64 {

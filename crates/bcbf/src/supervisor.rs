@@ -4,10 +4,10 @@
 //! whole remaining task, so the filter can enter target `i` in a state from which target `i + 1`
 //! is out of reach, or lose a plan it cannot find again. The supervisor closes that gap the way a
 //! backup closes it for one part, with a backup for the *whole remaining task*: it keeps a
-//! **committed plan**, an input for every control step to the run's end whose rollout through the
-//! model, sampled exactly as [`crate::sim::simulate_with`] samples a run, meets every part still
-//! open (every Always part, every Eventually part not yet reached). Each step it checks the
-//! filter's input `u_f`:
+//! **committed plan**, an input for every control step to the task's end ([`planned_duration`])
+//! whose rollout through the model, sampled exactly as [`crate::sim::simulate_with`] samples a
+//! run, meets every part still open (every Always part, every Eventually part not yet reached).
+//! Each step it checks the filter's input `u_f`:
 //!
 //! 1. `u_f` followed by the committed plan (each later input corrected by a tracking gain towards
 //!    the plan's states) is rolled out and judged with the monitor's semantics; if it meets the
@@ -39,7 +39,7 @@ const TIME_EPS: f64 = 1e-9;
 /// What the supervisor did at one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Action {
-    /// Nothing to supervise (no part open, or past the run's end).
+    /// Nothing to supervise (no part open, or past the planned end).
     Idle,
     /// The filter's input kept: the remaining task stays certified with it.
     Kept,
@@ -58,7 +58,7 @@ pub enum Action {
 pub struct SupervisorStats {
     /// Candidates accepted by the quick check (rejoin segment only).
     pub quick_accepted: usize,
-    /// Candidates rolled out to the run's end.
+    /// Candidates rolled out to the planned end.
     pub full_rollouts: usize,
     /// Planner searches.
     pub searches: usize,
@@ -75,7 +75,7 @@ pub enum Level {
 
 /// A plan on the run's control grid: inputs of steps `s..`, states at instants `s..=steps`, and,
 /// once judged, each part's extreme value over each step's samples inside its window and those
-/// extremes accumulated to the run's end.
+/// extremes accumulated to the planned end ([`planned_duration`]).
 #[derive(Debug, Clone)]
 struct Track {
     inputs: Vec<f64>,
@@ -139,7 +139,11 @@ pub struct Supervisor {
     solver: SolverSettings,
     dt: f64,
     substeps: usize,
+    /// How far it plans ([`planned_duration`]).
     duration: f64,
+    /// The run's own duration, which sets the length of its steps (`min(dt, duration − t)`), so
+    /// that the supervisor's rollouts are sampled exactly as the run is.
+    run_duration: f64,
     steps: usize,
     n: usize,
     m: usize,
@@ -198,6 +202,7 @@ impl Supervisor {
         duration: f64,
     ) -> Self {
         let (n, m) = (plant.state_dim(), plant.input_dim());
+        let run_duration = duration;
         let duration = planned_duration(&task, dt, duration);
         let steps = crate::sim::step_count(duration, dt, crate::sim::MAX_STEPS).unwrap_or(0);
         let parts = task.parts().len();
@@ -222,6 +227,7 @@ impl Supervisor {
             dt,
             substeps: substeps.max(1),
             duration,
+            run_duration,
             steps,
             n,
             m,
@@ -254,6 +260,7 @@ impl Supervisor {
     /// The run's duration. The supervisor plans to its end or to the task's last window end on
     /// the control grid, whichever comes first ([`planned_duration`]).
     pub fn set_duration(&mut self, duration: f64) {
+        self.run_duration = duration;
         let duration = planned_duration(&self.task, self.dt, duration);
         let steps = crate::sim::step_count(duration, self.dt, crate::sim::MAX_STEPS).unwrap_or(0);
         self.duration = duration;
@@ -555,7 +562,7 @@ impl Supervisor {
     fn plan_after_first(&mut self, plant: &dyn Plant, s: usize, x: &[f64]) -> bool {
         self.x.copy_from_slice(x);
         let t = s as f64 * self.dt;
-        let sub = self.dt.min(self.duration - t) / self.substeps as f64;
+        let sub = self.dt.min(self.run_duration - t) / self.substeps as f64;
         for _ in 0..self.substeps {
             plant.step(&self.x, &self.first, sub, &mut self.next);
             std::mem::swap(&mut self.x, &mut self.next);
@@ -614,7 +621,7 @@ impl Supervisor {
         };
         // Every step of the segment a whole control period (the rejoin operator's).
         let last = (s + l) as f64 * self.dt;
-        if self.dt.min(self.duration - last) != self.dt {
+        if self.dt.min(self.run_duration - last) != self.dt {
             return false;
         }
         let task = &self.task;
@@ -754,7 +761,7 @@ impl Supervisor {
                 }
             }
             let t = k as f64 * self.dt;
-            let h = self.dt.min(self.duration - t);
+            let h = self.dt.min(self.run_duration - t);
             let sub = h / self.substeps as f64;
             let values = &mut cand.values[k * count..(k + 1) * count];
             for (v, part) in values.iter_mut().zip(parts) {

@@ -179,3 +179,34 @@ fn model_kinds_and_their_parameters() {
 fn planar_quadrotor_feedback() {
     run_scenario("planar_quadrotor_feedback.toml");
 }
+
+/// The files the tests above run: every file in `scenarios/`, so that a new one cannot go
+/// unchecked.
+#[test]
+fn every_shipped_scenario_is_run() {
+    const RUN: [&str; 8] = [
+        "custom_robot.toml",
+        "double_integrator_3d.toml",
+        "dynamic_unicycle.toml",
+        "paper.toml",
+        "planar_quadrotor.toml",
+        "planar_quadrotor_feedback.toml",
+        "three_obstacles.toml",
+        "unicycle.toml",
+    ];
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
+    let mut shipped: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|name| name.ends_with(".toml"))
+        .collect();
+    shipped.sort();
+    assert_eq!(shipped, RUN, "add a test for each new scenario file");
+    let text = include_str!("scenarios.rs");
+    for name in RUN {
+        assert!(
+            text.contains(&format!("run_scenario(\"{name}\")")),
+            "{name} has no test"
+        );
+    }
+}
