@@ -284,13 +284,20 @@ impl Browser {
         Ok(())
     }
 
+    /// The centre of the element with this id in the viewport, `[x, y]` (`null` without one).
+    fn centre(&mut self, id: &str) -> Result<Value, String> {
+        self.evaluate(&format!(
+            "(() => {{ const e = document.getElementById('{id}'); if (!e) return null; \
+             const r = e.getBoundingClientRect(); return [r.x + r.width / 2, r.y + r.height / 2]; }})()"
+        ))
+    }
+
     /// A left click at the centre of the element with this id, scrolled into view first.
     fn click(&mut self, id: &str) -> Result<(), String> {
-        let centre = self.evaluate(&format!(
-            "(() => {{ const e = document.getElementById('{id}'); if (!e) return null; \
-             e.scrollIntoView({{block: 'center'}}); const r = e.getBoundingClientRect(); \
-             return [r.x + r.width / 2, r.y + r.height / 2]; }})()"
+        self.evaluate(&format!(
+            "document.getElementById('{id}')?.scrollIntoView({{block: 'center'}})"
         ))?;
+        let centre = self.centre(id)?;
         let (Some(x), Some(y)) = (centre[0].as_f64(), centre[1].as_f64()) else {
             return Err(format!("no #{id} to click"));
         };
@@ -301,6 +308,27 @@ impl Browser {
             )?;
         }
         Ok(())
+    }
+
+    /// Opens the page at `path` and checks that its title names it and that it loaded without
+    /// console errors.
+    fn open(&mut self, path: &Path, title: &str) -> Checked {
+        self.goto(&format!("file://{}", path.display()))?;
+        let shown = self.evaluate("document.title")?;
+        if !shown.as_str().unwrap_or_default().contains(title) {
+            return Err(format!("unexpected page title {shown}, expected {title:?}"));
+        }
+        self.no_errors("on load")
+    }
+
+    /// No console errors or uncaught exceptions since the last check (`when` names the moment).
+    fn no_errors(&mut self, when: &str) -> Checked {
+        let errors = self.take_errors();
+        if errors.is_empty() {
+            Ok(())
+        } else {
+            Err(format!("console errors {when}: {errors:?}"))
+        }
     }
 
     /// A PNG of the page's viewport.
@@ -386,22 +414,9 @@ fn report_loads_animates_and_renders_in_chromium() {
 type Checked = Result<(), String>;
 
 fn scenario(browser: &mut Browser, report: &Path) -> Checked {
-    browser.goto(&format!("file://{}", report.display()))?;
-    let title = browser.evaluate("document.title")?;
-    if !title.as_str().unwrap_or_default().contains("bcbf report") {
-        return Err(format!("unexpected page title {title}"));
-    }
     // The page loaded without errors in the console.
-    let errors = browser.take_errors();
-    if !errors.is_empty() {
-        return Err(format!("console errors on load: {errors:?}"));
-    }
-    let robot = |b: &mut Browser| {
-        b.evaluate(
-            "(() => { const r = document.getElementById('robot').getBoundingClientRect(); \
-             return [r.x + r.width / 2, r.y + r.height / 2]; })()",
-        )
-    };
+    browser.open(report, "bcbf report")?;
+    let robot = |b: &mut Browser| b.centre("robot");
     let text_of = |b: &mut Browser, id: &str| {
         b.evaluate(&format!(
             "(() => {{ const e = document.getElementById('{id}'); return e ? e.textContent : null; }})()"
@@ -448,11 +463,7 @@ fn scenario(browser: &mut Browser, report: &Path) -> Checked {
     // A screenshot of the page is not blank: many distinct colours, not all white.
     let png = browser.screenshot()?;
     check_not_blank(&png)?;
-    let errors = browser.take_errors();
-    if !errors.is_empty() {
-        return Err(format!("console errors while animating: {errors:?}"));
-    }
-    Ok(())
+    browser.no_errors("while animating")
 }
 
 /// A sweep of 4 paper runs from other starts, beside the report; returns its `sweep.html`.
@@ -484,15 +495,7 @@ fn small_sweep(report: &Path) -> PathBuf {
 /// The sweep page loads without console errors, its summary table says what summary.json says,
 /// and every figure is drawn (a non-empty box) and the page is not blank.
 fn sweep_page(browser: &mut Browser, page: &Path) -> Checked {
-    browser.goto(&format!("file://{}", page.display()))?;
-    let title = browser.evaluate("document.title")?;
-    if !title.as_str().unwrap_or_default().contains("bcbf sweep") {
-        return Err(format!("unexpected sweep page title {title}"));
-    }
-    let errors = browser.take_errors();
-    if !errors.is_empty() {
-        return Err(format!("console errors on the sweep page: {errors:?}"));
-    }
+    browser.open(page, "bcbf sweep")?;
     let summary: Value = serde_json::from_str(
         &std::fs::read_to_string(page.with_file_name("summary.json")).map_err(|e| e.to_string())?,
     )
@@ -514,11 +517,7 @@ fn sweep_page(browser: &mut Browser, page: &Path) -> Checked {
     }
     let shot = browser.screenshot()?;
     check_not_blank(&shot)?;
-    let errors = browser.take_errors();
-    if !errors.is_empty() {
-        return Err(format!("console errors on the sweep page: {errors:?}"));
-    }
-    Ok(())
+    browser.no_errors("on the sweep page")
 }
 
 fn distance(a: &Value, b: &Value) -> f64 {
